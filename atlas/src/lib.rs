@@ -1,0 +1,1 @@
+//! atlas: filled by later issues (see DESIGN.md).

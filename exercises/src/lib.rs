@@ -1,0 +1,1 @@
+//! exercises: filled by later issues (see DESIGN.md).

@@ -1,0 +1,8 @@
+//! Readers and writers of OpenSim files. No physics here: the readers turn files into the
+//! plain data types of [`crate::ms`].
+
+pub mod external_loads;
+pub mod osim;
+pub mod setup;
+pub mod sto;
+pub mod xml;

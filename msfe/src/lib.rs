@@ -1,0 +1,12 @@
+//! msfe: the physics of kneeplan.
+//!
+//! * [`io`]: readers and writers of OpenSim files (`.osim`, `.sto`/`.mot`, `.trc`,
+//!   ExternalLoads, setup files).
+//! * [`ms`]: the musculoskeletal model: multibody kinematics, muscle paths and wrapping,
+//!   muscle models, inverse dynamics and static optimisation.
+
+pub mod error;
+pub mod io;
+pub mod ms;
+
+pub use error::{MsfeError, Result};

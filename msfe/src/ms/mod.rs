@@ -1,0 +1,16 @@
+//! The musculoskeletal model.
+
+pub mod coordinate_limit_force;
+pub mod filter;
+pub mod function;
+pub mod kinematics;
+pub mod model;
+pub mod muscle;
+pub mod spline;
+pub mod wrap;
+pub mod inverse_dynamics;
+pub mod motion;
+pub mod muscle_analysis;
+pub mod path;
+pub mod static_optimization;
+pub mod tools;

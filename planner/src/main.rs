@@ -1,0 +1,290 @@
+//! The `kneeplan` command line: `kneeplan <noun> <verb>`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use msfe::io::setup::{read_analyze_setup, read_inverse_dynamics_setup, AnalysisSpec, MuscleAnalysisSettings, StaticOptimizationSettings};
+use msfe::io::sto::write_sto;
+use msfe::ms::static_optimization::SoSettings;
+use msfe::ms::tools::{self, result_path, TrialFiles};
+
+mod demo;
+
+/// kneeplan: knee rehabilitation planning from musculoskeletal and cartilage physics.
+#[derive(Parser)]
+#[command(name = "kneeplan", version, about, after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out results/")]
+struct Cli {
+    #[command(subcommand)]
+    command: Noun,
+}
+
+#[derive(Subcommand)]
+enum Noun {
+    /// Musculoskeletal analyses (OpenSim-compatible inputs and outputs).
+    #[command(subcommand)]
+    Ms(MsVerb),
+    /// Run the built-in demonstration trial on the embedded generic model and write a report.
+    Demo {
+        /// Output folder.
+        #[arg(long, default_value = "kneeplan-demo")]
+        out: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum MsVerb {
+    /// Muscle-tendon lengths, fibre and tendon lengths and moment arms (OpenSim
+    /// MuscleAnalysis files).
+    #[command(after_help = "Example:\n  kneeplan ms analyze --setup muscleanalysis_Setup.xml --out ma/")]
+    Analyze {
+        #[command(flatten)]
+        trial: TrialArgs,
+        /// Muscles to report (default: the setup's list, or all).
+        #[arg(long, value_delimiter = ',')]
+        muscles: Vec<String>,
+        /// Coordinates for moment arms (default: the setup's list, or all).
+        #[arg(long, value_delimiter = ',')]
+        coordinates_for_moment_arms: Vec<String>,
+    },
+    /// Inverse dynamics (OpenSim inverse_dynamics.sto).
+    #[command(after_help = "Example:\n  kneeplan ms id --setup subject01_Setup_InverseDynamics.xml --out id/")]
+    Id {
+        #[command(flatten)]
+        trial: TrialArgs,
+    },
+    /// Static optimisation (<name>_StaticOptimization_force.sto and _activation.sto).
+    #[command(after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out so/\n  kneeplan ms so --model m.osim --coordinates q.mot --external-loads grf.xml --actuators reserves.xml --t0 0.5 --t1 1.3 --out so/")]
+    So {
+        #[command(flatten)]
+        trial: TrialArgs,
+        /// Exponent of the activations in the objective (default: the setup's, or 2).
+        #[arg(long)]
+        activation_exponent: Option<f64>,
+        /// Treat muscles as ideal force generators (F_max) instead of using their
+        /// force-length-velocity state.
+        #[arg(long)]
+        no_muscle_physiology: bool,
+    },
+}
+
+#[derive(Args)]
+struct TrialArgs {
+    /// OpenSim setup file (AnalyzeTool or InverseDynamicsTool).
+    #[arg(long)]
+    setup: Option<PathBuf>,
+    /// Model file (.osim), instead of a setup.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Coordinates (.mot/.sto).
+    #[arg(long)]
+    coordinates: Option<PathBuf>,
+    /// ExternalLoads file (.xml).
+    #[arg(long)]
+    external_loads: Option<PathBuf>,
+    /// Force set file(s) of reserve and residual actuators, appended to the model.
+    #[arg(long)]
+    actuators: Vec<PathBuf>,
+    /// First time [s].
+    #[arg(long)]
+    t0: Option<f64>,
+    /// Last time [s].
+    #[arg(long)]
+    t1: Option<f64>,
+    /// Low-pass cut-off for the coordinates [Hz] (negative: none).
+    #[arg(long)]
+    lowpass: Option<f64>,
+    /// Results folder (overrides the setup's).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print a machine-readable summary.
+    #[arg(long)]
+    json: bool,
+}
+
+enum SetupKind {
+    Analyze(msfe::io::setup::AnalyzeSetup),
+    InverseDynamics(msfe::io::setup::InverseDynamicsSetup),
+}
+
+impl TrialArgs {
+    fn resolve(&self, want_id: bool) -> Result<(TrialFiles, Option<SetupKind>)> {
+        let (mut files, setup) = match &self.setup {
+            Some(s) => {
+                if want_id {
+                    match read_inverse_dynamics_setup(s) {
+                        Ok(id) => (TrialFiles::from_inverse_dynamics(&id), Some(SetupKind::InverseDynamics(id))),
+                        Err(_) => {
+                            let a = read_analyze_setup(s)?;
+                            (TrialFiles::from_analyze(&a), Some(SetupKind::Analyze(a)))
+                        }
+                    }
+                } else {
+                    let a = read_analyze_setup(s)?;
+                    (TrialFiles::from_analyze(&a), Some(SetupKind::Analyze(a)))
+                }
+            }
+            None => {
+                let model = self.model.clone().context("give --setup, or --model and --coordinates")?;
+                let coordinates = self.coordinates.clone().context("--coordinates is needed with --model")?;
+                let name = model.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "kneeplan".into());
+                (
+                    TrialFiles {
+                        name,
+                        model,
+                        coordinates,
+                        lowpass_hz: -1.0,
+                        results_directory: PathBuf::from("."),
+                        precision: 8,
+                        ..Default::default()
+                    },
+                    None,
+                )
+            }
+        };
+        if self.setup.is_some() && (self.model.is_some() || self.coordinates.is_some()) {
+            bail!("give either --setup or --model/--coordinates, not both");
+        }
+        if let Some(e) = &self.external_loads {
+            files.external_loads = Some(e.clone());
+        }
+        files.force_set_files.extend(self.actuators.iter().cloned());
+        if self.t0.is_some() {
+            files.t0 = self.t0;
+        }
+        if self.t1.is_some() {
+            files.t1 = self.t1;
+        }
+        if let Some(l) = self.lowpass {
+            files.lowpass_hz = l;
+        }
+        if let Some(o) = &self.out {
+            files.results_directory = o.clone();
+        }
+        Ok((files, setup))
+    }
+}
+
+fn write_all(dir: &Path, name: &str, tables: &[(String, &msfe::io::sto::Table)], precision: usize) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for (suffix, t) in tables {
+        let p = result_path(dir, name, suffix);
+        write_sto(t, &p, precision)?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Noun::Demo { out, json } => demo::run(&out, json),
+        Noun::Ms(MsVerb::Analyze { trial, muscles, coordinates_for_moment_arms }) => {
+            let (files, setup) = trial.resolve(false)?;
+            let mut ma = MuscleAnalysisSettings { step_interval: 1, ..Default::default() };
+            if let Some(SetupKind::Analyze(a)) = &setup {
+                if let Some(m) = a.analyses.iter().find_map(|x| match x {
+                    AnalysisSpec::MuscleAnalysis(m) => Some(m.clone()),
+                    _ => None,
+                }) {
+                    ma = m;
+                }
+            }
+            if !muscles.is_empty() {
+                ma.muscles = muscles;
+            }
+            if !coordinates_for_moment_arms.is_empty() {
+                ma.moment_arm_coordinates = coordinates_for_moment_arms;
+            }
+            let mut t = files.load()?;
+            if let Some(s) = ma.start_time {
+                t.t0 = t.t0.max(s);
+            }
+            if let Some(e) = ma.end_time {
+                t.t1 = t.t1.min(e);
+            }
+            let res = tools::muscle_analysis(&t, &ma.muscles, &ma.moment_arm_coordinates, ma.step_interval)?;
+            let tables: Vec<(String, &msfe::io::sto::Table)> = res.iter().map(|(s, t)| (format!("MuscleAnalysis_{s}"), t)).collect();
+            let written = write_all(&t.results_directory, &t.name, &tables, t.precision.max(8))?;
+            report(trial.json, &written, &[])
+        }
+        Noun::Ms(MsVerb::Id { trial }) => {
+            let (files, setup) = trial.resolve(true)?;
+            let t = files.load()?;
+            let table = tools::inverse_dynamics(&t)?;
+            let file = match &setup {
+                Some(SetupKind::InverseDynamics(s)) => s.output_gen_force_file.clone(),
+                _ => "inverse_dynamics.sto".to_string(),
+            };
+            let p = t.results_directory.join(file);
+            write_sto(&table, &p, t.precision)?;
+            report(trial.json, &[p], &[])
+        }
+        Noun::Ms(MsVerb::So { trial, activation_exponent, no_muscle_physiology }) => {
+            let (files, setup) = trial.resolve(false)?;
+            let mut so = StaticOptimizationSettings::default();
+            if let Some(SetupKind::Analyze(a)) = &setup {
+                if let Some(s) = a.analyses.iter().find_map(|x| match x {
+                    AnalysisSpec::StaticOptimization(s) => Some(s.clone()),
+                    _ => None,
+                }) {
+                    so = s;
+                }
+            }
+            let mut t = files.load()?;
+            if let Some(s) = so.start_time {
+                t.t0 = t.t0.max(s);
+            }
+            if let Some(e) = so.end_time {
+                t.t1 = t.t1.min(e);
+            }
+            let settings = SoSettings {
+                activation_exponent: activation_exponent.unwrap_or(so.activation_exponent),
+                use_muscle_physiology: so.use_muscle_physiology && !no_muscle_physiology,
+                max_iterations: so.max_iterations.max(50) as u32,
+                ..Default::default()
+            };
+            let run = tools::static_optimization(&t, &settings, so.step_interval)?;
+            let written = write_all(
+                &t.results_directory,
+                &t.name,
+                &[("StaticOptimization_force".to_string(), &run.force), ("StaticOptimization_activation".to_string(), &run.activation)],
+                t.precision,
+            )?;
+            let failures = run.failures();
+            for (time, status, residual) in &failures {
+                eprintln!("static optimisation did not converge at t = {time} s: {status}, max constraint residual {residual:.3e}");
+            }
+            report(trial.json, &written, &failures)?;
+            Ok(if failures.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(3) })
+        }
+    }
+}
+
+fn report(json: bool, written: &[PathBuf], failures: &[(f64, String, f64)]) -> Result<ExitCode> {
+    if json {
+        let v = serde_json::json!({
+            "written": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "failed_frames": failures.iter().map(|(t, s, r)| serde_json::json!({"time": t, "status": s, "residual": r})).collect::<Vec<_>>(),
+        });
+        println!("{v}");
+    } else {
+        for p in written {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
