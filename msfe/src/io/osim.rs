@@ -91,6 +91,12 @@ pub fn append_force_set_file(model: &mut Model, path: &Path, replace: bool) -> R
     let mut r = Reader::new(&f);
     r.index_existing(model);
     for n in members {
+        // A force named like one the model has replaces it, so a set is never doubled.
+        if let Some(name) = n.attribute("name") {
+            model.actuators.retain(|a| a.name != name);
+            model.passive_forces.retain(|p| p.name() != name);
+            model.muscles.retain(|m| m.name != name);
+        }
         r.read_force(n, model)?;
     }
     Ok(())

@@ -129,6 +129,9 @@ impl<'a> XmlFile<'a> {
 /// OpenSim's number syntax, including `inf`/`Inf`/`-Infinity`. NaN is refused.
 pub fn parse_real(s: &str) -> Option<f64> {
     let t = s.trim();
+    if let Ok(v) = t.parse::<f64>() {
+        return (!v.is_nan()).then_some(v);
+    }
     let v = match t.to_ascii_lowercase().as_str() {
         "inf" | "+inf" | "infinity" | "+infinity" => f64::INFINITY,
         "-inf" | "-infinity" => f64::NEG_INFINITY,

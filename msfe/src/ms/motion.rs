@@ -20,6 +20,13 @@ use crate::ms::model::{Model, MotionType};
 use crate::ms::spline::NaturalSpline;
 use crate::{MsfeError, Result};
 
+/// Samples beyond the analysed window over which splines are still fitted. The influence
+/// of a sample on a natural quintic interpolant decays by a factor of about 0.43 per knot
+/// (the dominant root of the quintic Euler–Frobenius polynomial), so 60 samples change the
+/// window's values by less than 1e-21 of the data: the same as fitting the whole file, as
+/// OpenSim does, at a fraction of the cost.
+pub const SPLINE_MARGIN: usize = 60;
+
 /// How accelerations are obtained from coordinates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AccelerationMethod {
@@ -34,6 +41,8 @@ pub enum AccelerationMethod {
 #[derive(Clone, Debug)]
 pub struct Motion {
     pub time: Vec<f64>,
+    /// Index of each row among the samples of the (resampled) data: OpenSim's step number.
+    pub step: Vec<usize>,
     /// `q[row][coordinate]` [rad or m].
     pub q: Vec<Vec<f64>>,
     pub u: Vec<Vec<f64>>,
@@ -45,6 +54,9 @@ pub struct Motion {
 pub struct MotionSettings {
     /// Low-pass cut-off [Hz]; negative for none.
     pub lowpass_hz: f64,
+    /// Only rows in this time window are needed (splines are still fitted well beyond it,
+    /// see [`SPLINE_MARGIN`]).
+    pub window: Option<(f64, f64)>,
     pub acceleration: AccelerationMethod,
 }
 
@@ -98,9 +110,11 @@ impl Motion {
         }
         // 2. Filtering.
         let mut time = table.time.clone();
+        let mut pad_rows = 0;
         if settings.lowpass_hz >= 0.0 {
             let (t_u, cols_u) = uniform(&time, &cols);
             let pad = t_u.len() / 2;
+            pad_rows = pad;
             let tp = pad_odd(&t_u, pad);
             let dt = (t_u[t_u.len() - 1] - t_u[0]) / (t_u.len() - 1) as f64;
             cols = cols_u
@@ -124,9 +138,21 @@ impl Motion {
                 message: "times must increase strictly".into(),
             });
         }
+        // Splines are fitted over the window and SPLINE_MARGIN samples either side.
+        let (w0, w1) = settings.window.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        let first = time.partition_point(|&t| t < w0 - 1e-9).saturating_sub(SPLINE_MARGIN);
+        let last = (time.partition_point(|&t| t <= w1 + 1e-9) + SPLINE_MARGIN).min(time.len());
+        if first > 0 || last < time.len() {
+            time = time[first..last].to_vec();
+            for c in cols.iter_mut() {
+                *c = c[first..last].to_vec();
+            }
+        }
         // 3.–4. Splines.
+        let lo = table.time[0].max(w0);
+        let hi = table.time[n - 1].min(w1);
         let keep: Vec<usize> = (0..time.len())
-            .filter(|&i| time[i] >= table.time[0] - 1e-9 && time[i] <= table.time[n - 1] + 1e-9)
+            .filter(|&i| time[i] >= lo - 1e-9 && time[i] <= hi + 1e-9)
             .collect();
         let out_t: Vec<f64> = keep.iter().map(|&i| time[i]).collect();
         let nr = out_t.len();
@@ -172,7 +198,9 @@ impl Motion {
                 }
             }
         }
+        let pad_offset = if settings.lowpass_hz >= 0.0 { pad_rows } else { 0 };
         Ok(Motion {
+            step: keep.iter().map(|&i| i + first - pad_offset).collect(),
             time: out_t,
             q,
             u,

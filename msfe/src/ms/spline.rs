@@ -22,12 +22,16 @@ pub struct NaturalSpline {
     x1: f64,
 }
 
+/// Highest supported degree.
+const MAX_P: usize = 7;
+type Tab = [[f64; MAX_P + 1]; MAX_P + 1];
+
 /// Values and derivatives 0..=`nd` of all degree-`p` B-splines nonzero at `x` in span `span`
 /// (The NURBS Book, algorithm A2.3). Returns `ders[k][j]` for basis `span − p + j`.
-fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Vec<Vec<f64>> {
-    let mut ndu = vec![vec![0.0; p + 1]; p + 1];
-    let mut left = vec![0.0; p + 1];
-    let mut right = vec![0.0; p + 1];
+fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Tab {
+    let mut ndu: Tab = [[0.0; MAX_P + 1]; MAX_P + 1];
+    let mut left = [0.0; MAX_P + 1];
+    let mut right = [0.0; MAX_P + 1];
     ndu[0][0] = 1.0;
     for j in 1..=p {
         left[j] = x - knots[span + 1 - j];
@@ -41,11 +45,11 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Vec<
         }
         ndu[j][j] = saved;
     }
-    let mut ders = vec![vec![0.0; p + 1]; nd + 1];
+    let mut ders: Tab = [[0.0; MAX_P + 1]; MAX_P + 1];
     for j in 0..=p {
         ders[0][j] = ndu[j][p];
     }
-    let mut a = vec![vec![0.0; p + 1]; 2];
+    let mut a = [[0.0; MAX_P + 1]; 2];
     for r in 0..=p {
         let (mut s1, mut s2) = (0usize, 1usize);
         a[0][0] = 1.0;
@@ -58,11 +62,7 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Vec<
                 d = a[s2][0] * ndu[rk as usize][pk];
             }
             let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
-            let j2 = if (r as isize - 1) <= pk as isize {
-                k - 1
-            } else {
-                p - r
-            };
+            let j2 = if (r as isize - 1) <= pk as isize { k - 1 } else { p - r };
             for j in j1..=j2 {
                 let idx = (rk + j as isize) as usize;
                 a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
@@ -77,8 +77,8 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Vec<
         }
     }
     let mut fac = p as f64;
-    for k in 1..=nd {
-        for v in ders[k].iter_mut() {
+    for (k, row) in ders.iter_mut().enumerate().take(nd + 1).skip(1) {
+        for v in row.iter_mut() {
             *v *= fac;
         }
         fac *= (p - k) as f64;
@@ -178,7 +178,7 @@ impl NaturalSpline {
     pub fn new(degree: usize, x: &[f64], y: &[f64]) -> Option<NaturalSpline> {
         let n = x.len();
         let m = degree.div_ceil(2);
-        if degree % 2 == 0 || n != y.len() || n < m.max(2) || x.windows(2).any(|w| w[1] <= w[0]) {
+        if degree % 2 == 0 || degree > MAX_P || n != y.len() || n < m.max(2) || x.windows(2).any(|w| w[1] <= w[0]) {
             return None;
         }
         let p = degree;
@@ -205,19 +205,19 @@ impl NaturalSpline {
         let s0 = span_of(x[0]);
         let d0 = basis_derivs(&knots, s0, x[0], p, nd);
         for k in m..=(2 * m - 2) {
-            rows.push((s0 - p, d0[k].clone()));
+            rows.push((s0 - p, d0[k][..=p].to_vec()));
             rhs.push(0.0);
         }
         for i in 0..n {
             let s = span_of(x[i]);
             let d = basis_derivs(&knots, s, x[i], p, 0);
-            rows.push((s - p, d[0].clone()));
+            rows.push((s - p, d[0][..=p].to_vec()));
             rhs.push(y[i]);
         }
         let s1 = span_of(x[n - 1]);
         let d1 = basis_derivs(&knots, s1, x[n - 1], p, nd);
         for k in m..=(2 * m - 2) {
-            rows.push((s1 - p, d1[k].clone()));
+            rows.push((s1 - p, d1[k][..=p].to_vec()));
             rhs.push(0.0);
         }
         debug_assert_eq!(rows.len(), nb);
@@ -245,8 +245,8 @@ impl NaturalSpline {
         let nmax = nd.max(p);
         let d = basis_derivs(&self.knots, span, tc, p, nmax.min(p));
         let mut at = vec![0.0; nmax + 1];
-        for (k, row) in d.iter().enumerate() {
-            at[k] = row
+        for (k, row) in d.iter().enumerate().take(nmax.min(p) + 1) {
+            at[k] = row[..=p]
                 .iter()
                 .enumerate()
                 .map(|(j, b)| b * self.coef[span - p + j])

@@ -186,7 +186,7 @@ pub fn recorded_rows(motion: &Motion, t0: f64, t1: f64, step_interval: usize) ->
     let n = rows.len();
     rows.iter()
         .enumerate()
-        .filter(|(i, r)| *i == 0 || *i + 1 == n || *r % k == 0)
+        .filter(|(i, r)| *i == 0 || *i + 1 == n || motion.step[**r] % k == 0)
         .map(|(_, r)| *r)
         .collect()
 }
@@ -198,6 +198,7 @@ pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], ste
     let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
         lowpass_hz: trial.lowpass_hz,
         acceleration: AccelerationMethod::SplineOfSpeeds,
+        window: Some((trial.t0, trial.t1)),
     })?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let midx: Vec<usize> = if muscles.is_empty() {
@@ -294,6 +295,7 @@ pub fn inverse_dynamics(trial: &Trial) -> Result<Table> {
     let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
         lowpass_hz: trial.lowpass_hz,
         acceleration: AccelerationMethod::SecondDerivative,
+        window: Some((trial.t0, trial.t1)),
     })?;
     let rows = motion.rows_in(trial.t0, trial.t1);
     let id = InverseDynamics::new(model);
@@ -347,6 +349,7 @@ pub fn static_optimization(trial: &Trial, settings: &SoSettings, step_interval: 
     let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
         lowpass_hz: trial.lowpass_hz,
         acceleration: AccelerationMethod::SplineOfSpeeds,
+        window: Some((trial.t0, trial.t1)),
     })?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let frames: Vec<(SoFrame, Vec<f64>)> = rows

@@ -467,8 +467,8 @@ mod tests {
     #[test]
     fn every_law_is_isometric_one_at_optimal_length() {
         // At l_mt = l_ts + l_opt (no pennation) and zero speed every law gives
-        // F_max · f_L(1) · f_V(0) = F_max (Millard's ω bug changes cos α by < 1e-12 here
-        // since α_opt = 0).
+        // F_max · f_L(1) · f_V(0) = F_max (Millard's pennation angle from the normalised
+        // length is 0 here since α_opt = 0).
         for p in all_defaults() {
             let m = Muscle::new("m", &p).unwrap();
             let s = m.rigid_tendon(0.3, 0.0);

@@ -448,6 +448,8 @@ impl Thelen2003 {
     /// Rigid-tendon state; f_V and the active force at activation 1 (OpenSim's
     /// `calcInextensibleTendonActiveFiberForce`). The fibre length is OpenSim's
     /// rigid-tendon length (the minimum length where the muscle-tendon unit is shorter).
+    /// Where OpenSim's f_V iteration fails (it throws, e.g. for a f_L = 0) the active force
+    /// is 0 and `force_velocity` is NaN.
     pub fn rigid_tendon(&self, lmt: f64, vmt: f64) -> RigidTendonState {
         let lce = self.pennation.fiber_length(lmt, self.tsl);
         let alpha = self.pennation.pennation_angle(lce);
@@ -614,7 +616,7 @@ mod tests {
         let c = (2.0 + 2.0 / 0.3) / 0.8;
         let expect = (1.0 + v * c * 1.8) / (1.0 + v * c);
         assert!((m.force_velocity(1.0, 1.0, v).unwrap() - expect).abs() < 1e-6);
-        // Past ṽ(F = 0) = −1·(0.25+0.75)·... the curve is linear and f_V clamps at 0.
+        // Below ṽ(F = 0) = −1 the curve is linear in F and f_V is clamped at 0.
         assert_eq!(m.force_velocity(1.0, 1.0, -5.0).unwrap(), 0.0);
         assert!(m.force_velocity(1.0, 0.0, 0.1).is_none());
     }

@@ -98,7 +98,7 @@ pub(super) fn wrap(
     }
     let l1 = (-bb + disc.sqrt()) / (2.0 * aa);
     let l2 = (-bb - disc.sqrt()) / (2.0 * aa);
-    if !(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0) {
+    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
         return SegmentWrap::none(WrapStatus::NoWrap);
     }
     let e1 = p2 + p1p2 * l1;

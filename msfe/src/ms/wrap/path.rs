@@ -320,8 +320,8 @@ impl<'p, 'w> Engine<'p, 'w> {
                         );
                     }
                 }
-                if i < 2 {
-                    first_two[i] = result;
+                if let Some(slot) = first_two.get_mut(i) {
+                    *slot = result;
                 }
             }
             let length = self.length();

@@ -56,7 +56,7 @@ pub(super) fn wrap(
     }
     let l1 = (-b + disc.sqrt()) / (2.0 * a);
     let l2 = (-b - disc.sqrt()) / (2.0 * a);
-    if !(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0) || l1 < l2 {
+    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) || l1 < l2 {
         return SegmentWrap::none(WrapStatus::NoWrap);
     }
 
