@@ -1,1 +1,84 @@
-//! Shared helpers for the verification tests.
+//! Shared helpers for the verification tests: where the reference data is, and per-column
+//! comparison of storage tables.
+
+use std::path::PathBuf;
+
+use msfe::io::sto::{read_sto, Table};
+
+/// The reference data folder: `KNEEPLAN_REFDATA`, or `../shared/data` beside the checkout.
+/// `None` (after saying so) when it is missing, unless `KNEEPLAN_REQUIRE_REFDATA` is set, as
+/// in CI, where a missing folder fails the test.
+pub fn refdata() -> Option<PathBuf> {
+    let p = std::env::var_os("KNEEPLAN_REFDATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+    if p.is_dir() {
+        return Some(p);
+    }
+    if std::env::var_os("KNEEPLAN_REQUIRE_REFDATA").is_some() {
+        panic!("reference data not found at {} (KNEEPLAN_REQUIRE_REFDATA is set)", p.display());
+    }
+    eprintln!("skipped: reference data not found at {} (set KNEEPLAN_REFDATA)", p.display());
+    None
+}
+
+/// Per-column comparison of a result with a reference on the reference's time grid
+/// (linear interpolation of the result), over the overlapping window.
+#[derive(Debug, Default)]
+pub struct Comparison {
+    pub columns: usize,
+    /// (column, RMS, max |difference|, time of the max)
+    pub per_column: Vec<(String, f64, f64, f64)>,
+    pub missing: Vec<String>,
+}
+
+impl Comparison {
+    pub fn worst_rms(&self) -> (String, f64) {
+        self.per_column
+            .iter()
+            .fold((String::new(), 0.0), |a, c| if c.1 > a.1 { (c.0.clone(), c.1) } else { a })
+    }
+
+    pub fn worst_max(&self) -> (String, f64, f64) {
+        self.per_column
+            .iter()
+            .fold((String::new(), 0.0, 0.0), |a, c| if c.2 > a.1 { (c.0.clone(), c.2, c.3) } else { a })
+    }
+}
+
+pub fn compare(result: &Table, reference: &Table, skip: impl Fn(&str) -> bool) -> Comparison {
+    let t0 = result.time[0].max(reference.time[0]) - 1e-9;
+    let t1 = result.time[result.nrows() - 1].min(reference.time[reference.nrows() - 1]) + 1e-9;
+    let mut c = Comparison::default();
+    for (k, label) in reference.labels.iter().enumerate() {
+        if skip(label) {
+            continue;
+        }
+        let Some(i) = result.column_index(label) else {
+            c.missing.push(label.clone());
+            continue;
+        };
+        let (mut ss, mut mx, mut tmax, mut n) = (0.0, 0.0, 0.0, 0usize);
+        for (r, &t) in reference.time.iter().enumerate() {
+            if t < t0 || t > t1 {
+                continue;
+            }
+            let d = result.interp(i, t) - reference.columns[k][r];
+            ss += d * d;
+            n += 1;
+            if d.abs() > mx {
+                mx = d.abs();
+                tmax = t;
+            }
+        }
+        if n > 0 {
+            c.columns += 1;
+            c.per_column.push((label.clone(), (ss / n as f64).sqrt(), mx, tmax));
+        }
+    }
+    c
+}
+
+pub fn read(p: &std::path::Path) -> Table {
+    read_sto(p).unwrap_or_else(|e| panic!("{e}"))
+}
