@@ -5,7 +5,10 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use msfe::io::setup::{read_analyze_setup, read_inverse_dynamics_setup, AnalysisSpec, MuscleAnalysisSettings, StaticOptimizationSettings};
+use msfe::io::setup::{
+    read_analyze_setup, read_inverse_dynamics_setup, AnalysisSpec, MuscleAnalysisSettings,
+    StaticOptimizationSettings,
+};
 use msfe::io::sto::write_sto;
 use msfe::ms::static_optimization::SoSettings;
 use msfe::ms::tools::{self, result_path, TrialFiles};
@@ -14,12 +17,19 @@ mod demo;
 
 /// kneeplan: knee rehabilitation planning from musculoskeletal and cartilage physics.
 #[derive(Parser)]
-#[command(name = "kneeplan", version, about, after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out results/")]
+#[command(
+    name = "kneeplan",
+    version,
+    about,
+    after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out results/"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Noun,
 }
 
+// Parsed once per process; the size of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Noun {
     /// Musculoskeletal analyses (OpenSim-compatible inputs and outputs).
@@ -36,11 +46,15 @@ enum Noun {
     },
 }
 
+// Parsed once per process; the size of the variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum MsVerb {
     /// Muscle-tendon lengths, fibre and tendon lengths and moment arms (OpenSim
     /// MuscleAnalysis files).
-    #[command(after_help = "Example:\n  kneeplan ms analyze --setup muscleanalysis_Setup.xml --out ma/")]
+    #[command(
+        after_help = "Example:\n  kneeplan ms analyze --setup muscleanalysis_Setup.xml --out ma/"
+    )]
     Analyze {
         #[command(flatten)]
         trial: TrialArgs,
@@ -52,13 +66,17 @@ enum MsVerb {
         coordinates_for_moment_arms: Vec<String>,
     },
     /// Inverse dynamics (OpenSim inverse_dynamics.sto).
-    #[command(after_help = "Example:\n  kneeplan ms id --setup subject01_Setup_InverseDynamics.xml --out id/")]
+    #[command(
+        after_help = "Example:\n  kneeplan ms id --setup subject01_Setup_InverseDynamics.xml --out id/"
+    )]
     Id {
         #[command(flatten)]
         trial: TrialArgs,
     },
     /// Static optimisation (<name>_StaticOptimization_force.sto and _activation.sto).
-    #[command(after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out so/\n  kneeplan ms so --model m.osim --coordinates q.mot --external-loads grf.xml --actuators reserves.xml --t0 0.5 --t1 1.3 --out so/")]
+    #[command(
+        after_help = "Example:\n  kneeplan ms so --setup staticoptimization_Setup.xml --out so/\n  kneeplan ms so --model m.osim --coordinates q.mot --external-loads grf.xml --actuators reserves.xml --t0 0.5 --t1 1.3 --out so/"
+    )]
     So {
         #[command(flatten)]
         trial: TrialArgs,
@@ -117,7 +135,10 @@ impl TrialArgs {
             Some(s) => {
                 if want_id {
                     match read_inverse_dynamics_setup(s) {
-                        Ok(id) => (TrialFiles::from_inverse_dynamics(&id), Some(SetupKind::InverseDynamics(id))),
+                        Ok(id) => (
+                            TrialFiles::from_inverse_dynamics(&id),
+                            Some(SetupKind::InverseDynamics(id)),
+                        ),
                         Err(_) => {
                             let a = read_analyze_setup(s)?;
                             (TrialFiles::from_analyze(&a), Some(SetupKind::Analyze(a)))
@@ -129,9 +150,18 @@ impl TrialArgs {
                 }
             }
             None => {
-                let model = self.model.clone().context("give --setup, or --model and --coordinates")?;
-                let coordinates = self.coordinates.clone().context("--coordinates is needed with --model")?;
-                let name = model.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "kneeplan".into());
+                let model = self
+                    .model
+                    .clone()
+                    .context("give --setup, or --model and --coordinates")?;
+                let coordinates = self
+                    .coordinates
+                    .clone()
+                    .context("--coordinates is needed with --model")?;
+                let name = model
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_else(|| "kneeplan".into());
                 (
                     TrialFiles {
                         name,
@@ -169,7 +199,12 @@ impl TrialArgs {
     }
 }
 
-fn write_all(dir: &Path, name: &str, tables: &[(String, &msfe::io::sto::Table)], precision: usize) -> Result<Vec<PathBuf>> {
+fn write_all(
+    dir: &Path,
+    name: &str,
+    tables: &[(String, &msfe::io::sto::Table)],
+    precision: usize,
+) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for (suffix, t) in tables {
         let p = result_path(dir, name, suffix);
@@ -182,9 +217,16 @@ fn write_all(dir: &Path, name: &str, tables: &[(String, &msfe::io::sto::Table)],
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Noun::Demo { out, json } => demo::run(&out, json),
-        Noun::Ms(MsVerb::Analyze { trial, muscles, coordinates_for_moment_arms }) => {
+        Noun::Ms(MsVerb::Analyze {
+            trial,
+            muscles,
+            coordinates_for_moment_arms,
+        }) => {
             let (files, setup) = trial.resolve(false)?;
-            let mut ma = MuscleAnalysisSettings { step_interval: 1, ..Default::default() };
+            let mut ma = MuscleAnalysisSettings {
+                step_interval: 1,
+                ..Default::default()
+            };
             if let Some(SetupKind::Analyze(a)) = &setup {
                 if let Some(m) = a.analyses.iter().find_map(|x| match x {
                     AnalysisSpec::MuscleAnalysis(m) => Some(m.clone()),
@@ -206,8 +248,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if let Some(e) = ma.end_time {
                 t.t1 = t.t1.min(e);
             }
-            let res = tools::muscle_analysis(&t, &ma.muscles, &ma.moment_arm_coordinates, ma.step_interval)?;
-            let tables: Vec<(String, &msfe::io::sto::Table)> = res.iter().map(|(s, t)| (format!("MuscleAnalysis_{s}"), t)).collect();
+            let res = tools::muscle_analysis(
+                &t,
+                &ma.muscles,
+                &ma.moment_arm_coordinates,
+                ma.step_interval,
+            )?;
+            let tables: Vec<(String, &msfe::io::sto::Table)> = res
+                .iter()
+                .map(|(s, t)| (format!("MuscleAnalysis_{s}"), t))
+                .collect();
             let written = write_all(&t.results_directory, &t.name, &tables, t.precision.max(8))?;
             report(trial.json, &written, &[])
         }
@@ -223,7 +273,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             write_sto(&table, &p, t.precision)?;
             report(trial.json, &[p], &[])
         }
-        Noun::Ms(MsVerb::So { trial, activation_exponent, no_muscle_physiology }) => {
+        Noun::Ms(MsVerb::So {
+            trial,
+            activation_exponent,
+            no_muscle_physiology,
+        }) => {
             let (files, setup) = trial.resolve(false)?;
             let mut so = StaticOptimizationSettings::default();
             if let Some(SetupKind::Analyze(a)) = &setup {
@@ -251,7 +305,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let written = write_all(
                 &t.results_directory,
                 &t.name,
-                &[("StaticOptimization_force".to_string(), &run.force), ("StaticOptimization_activation".to_string(), &run.activation)],
+                &[
+                    ("StaticOptimization_force".to_string(), &run.force),
+                    ("StaticOptimization_activation".to_string(), &run.activation),
+                ],
                 t.precision,
             )?;
             let failures = run.failures();
@@ -259,7 +316,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 eprintln!("static optimisation did not converge at t = {time} s: {status}, max constraint residual {residual:.3e}");
             }
             report(trial.json, &written, &failures)?;
-            Ok(if failures.is_empty() { ExitCode::SUCCESS } else { ExitCode::from(3) })
+            Ok(if failures.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(3)
+            })
         }
     }
 }

@@ -16,9 +16,15 @@ pub fn refdata() -> Option<PathBuf> {
         return Some(p);
     }
     if std::env::var_os("KNEEPLAN_REQUIRE_REFDATA").is_some() {
-        panic!("reference data not found at {} (KNEEPLAN_REQUIRE_REFDATA is set)", p.display());
+        panic!(
+            "reference data not found at {} (KNEEPLAN_REQUIRE_REFDATA is set)",
+            p.display()
+        );
     }
-    eprintln!("skipped: reference data not found at {} (set KNEEPLAN_REFDATA)", p.display());
+    eprintln!(
+        "skipped: reference data not found at {} (set KNEEPLAN_REFDATA)",
+        p.display()
+    );
     None
 }
 
@@ -34,15 +40,25 @@ pub struct Comparison {
 
 impl Comparison {
     pub fn worst_rms(&self) -> (String, f64) {
-        self.per_column
-            .iter()
-            .fold((String::new(), 0.0), |a, c| if c.1 > a.1 { (c.0.clone(), c.1) } else { a })
+        self.per_column.iter().fold((String::new(), 0.0), |a, c| {
+            if c.1 > a.1 {
+                (c.0.clone(), c.1)
+            } else {
+                a
+            }
+        })
     }
 
     pub fn worst_max(&self) -> (String, f64, f64) {
         self.per_column
             .iter()
-            .fold((String::new(), 0.0, 0.0), |a, c| if c.2 > a.1 { (c.0.clone(), c.2, c.3) } else { a })
+            .fold((String::new(), 0.0, 0.0), |a, c| {
+                if c.2 > a.1 {
+                    (c.0.clone(), c.2, c.3)
+                } else {
+                    a
+                }
+            })
     }
 }
 
@@ -73,7 +89,8 @@ pub fn compare(result: &Table, reference: &Table, skip: impl Fn(&str) -> bool) -
         }
         if n > 0 {
             c.columns += 1;
-            c.per_column.push((label.clone(), (ss / n as f64).sqrt(), mx, tmax));
+            c.per_column
+                .push((label.clone(), (ss / n as f64).sqrt(), mx, tmax));
         }
     }
     c

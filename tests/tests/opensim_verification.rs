@@ -7,7 +7,14 @@ use msfe::io::setup::read_analyze_setup;
 use msfe::ms::static_optimization::SoSettings;
 use msfe::ms::tools::{self, TrialFiles};
 
-fn muscle_analysis_case(files: TrialFiles, coords: &[&str], reference: &Path, prefix: &str, tol_mm: f64, exempt: &[&str]) {
+fn muscle_analysis_case(
+    files: TrialFiles,
+    coords: &[&str],
+    reference: &Path,
+    prefix: &str,
+    tol_mm: f64,
+    exempt: &[&str],
+) {
     let trial = files.load().unwrap();
     let coords: Vec<String> = coords.iter().map(|s| s.to_string()).collect();
     let res = tools::muscle_analysis(&trial, &[], &coords, 1).unwrap();
@@ -19,12 +26,20 @@ fn muscle_analysis_case(files: TrialFiles, coords: &[&str], reference: &Path, pr
         let c = compare(ours, &theirs, |_| false);
         assert!(c.missing.is_empty(), "{s}: missing {:?}", c.missing);
         let (col, worst, t) = c.worst_max();
-        println!("{prefix} {s}: {} muscles, worst |difference| {:.2e} mm ({col} at {t:.3} s)", c.columns, worst * 1e3);
+        println!(
+            "{prefix} {s}: {} muscles, worst |difference| {:.2e} mm ({col} at {t:.3} s)",
+            c.columns,
+            worst * 1e3
+        );
         for (col, _, mx, t) in &c.per_column {
             if exempt.contains(&col.as_str()) && s == "Length" {
                 continue;
             }
-            assert!(mx * 1e3 <= tol_mm, "{s} {col}: {:.3} mm at {t:.3} s (limit {tol_mm} mm)", mx * 1e3);
+            assert!(
+                mx * 1e3 <= tol_mm,
+                "{s} {col}: {:.3} mm at {t:.3} s (limit {tol_mm} mm)",
+                mx * 1e3
+            );
         }
     }
 }
@@ -39,7 +54,14 @@ fn ankle_spring_lengths_and_moment_arms_match_opensim() {
     // changes a joint moment by 1 %).
     muscle_analysis_case(
         files,
-        &["hip_flexion_r", "knee_angle_r", "hip_flexion_l", "knee_angle_l", "ankle_angle_r", "ankle_angle_l"],
+        &[
+            "hip_flexion_r",
+            "knee_angle_r",
+            "hip_flexion_l",
+            "knee_angle_l",
+            "ankle_angle_r",
+            "ankle_angle_l",
+        ],
         &g,
         "walk_subject01_ankle_spring_MA",
         0.5,
@@ -61,7 +83,13 @@ fn gait2354_lengths_and_moment_arms_match_opensim() {
     };
     muscle_analysis_case(
         files,
-        &["hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r"],
+        &[
+            "hip_flexion_r",
+            "hip_adduction_r",
+            "hip_rotation_r",
+            "knee_angle_r",
+            "ankle_angle_r",
+        ],
         &d.join("opensim-generated/gait2354_subject01_walk1"),
         "gait2354_walk1_MA",
         0.5,
@@ -87,7 +115,12 @@ fn rajagopal_wrapped_paths_match_opensim() {
     // 6.2 mm offsets); their moment arms are still held to the bound.
     muscle_analysis_case(
         files,
-        &["hip_flexion_r", "hip_adduction_r", "knee_angle_r", "ankle_angle_r"],
+        &[
+            "hip_flexion_r",
+            "hip_adduction_r",
+            "knee_angle_r",
+            "ankle_angle_r",
+        ],
         &r,
         "rajagopal2016_rom_MA",
         0.6,
@@ -105,9 +138,22 @@ fn ankle_spring_static_optimisation_matches_opensim() {
     assert!(run.failures().is_empty(), "{:?}", run.failures());
     // 84 recorded frames, as OpenSim's step_interval 10 gives.
     assert_eq!(run.activation.nrows(), 84);
-    let a = compare(&run.activation, &read(&c.join("std_walk_subject01_ankle_spring_StaticOptimization_activation.sto")), |_| false);
-    let f = compare(&run.force, &read(&c.join("std_walk_subject01_ankle_spring_StaticOptimization_force.sto")), |_| false);
-    assert!(a.missing.is_empty() && f.missing.is_empty(), "{:?} {:?}", a.missing, f.missing);
+    let a = compare(
+        &run.activation,
+        &read(&c.join("std_walk_subject01_ankle_spring_StaticOptimization_activation.sto")),
+        |_| false,
+    );
+    let f = compare(
+        &run.force,
+        &read(&c.join("std_walk_subject01_ankle_spring_StaticOptimization_force.sto")),
+        |_| false,
+    );
+    assert!(
+        a.missing.is_empty() && f.missing.is_empty(),
+        "{:?} {:?}",
+        a.missing,
+        f.missing
+    );
     let (ac, ar) = a.worst_rms();
     let (fc, fr) = f.worst_rms();
     let (mc, mx, mt) = f.worst_max();
@@ -119,7 +165,12 @@ fn ankle_spring_static_optimisation_matches_opensim() {
     // optimum with the same net joint moments). 6 N bounds that difference; every column
     // but tib_ant_l is within 3 N.
     assert!(fr <= 6.0, "force RMS {fr} N ({fc})");
-    let over3: Vec<&String> = f.per_column.iter().filter(|c| c.1 > 3.0).map(|c| &c.0).collect();
+    let over3: Vec<&String> = f
+        .per_column
+        .iter()
+        .filter(|c| c.1 > 3.0)
+        .map(|c| &c.0)
+        .collect();
     assert!(over3.len() <= 1, "columns over 3 N: {over3:?}");
 }
 
@@ -142,9 +193,22 @@ fn gait2354_static_optimisation_matches_opensim() {
     .unwrap();
     let run = tools::static_optimization(&trial, &SoSettings::default(), 1).unwrap();
     assert!(run.failures().is_empty());
-    let a = compare(&run.activation, &read(&g.join("gait2354_walk1_SO_StaticOptimization_activation.sto")), |_| false);
-    let f = compare(&run.force, &read(&g.join("gait2354_walk1_SO_StaticOptimization_force.sto")), |_| false);
-    assert!(a.missing.is_empty() && f.missing.is_empty(), "{:?} {:?}", a.missing, f.missing);
+    let a = compare(
+        &run.activation,
+        &read(&g.join("gait2354_walk1_SO_StaticOptimization_activation.sto")),
+        |_| false,
+    );
+    let f = compare(
+        &run.force,
+        &read(&g.join("gait2354_walk1_SO_StaticOptimization_force.sto")),
+        |_| false,
+    );
+    assert!(
+        a.missing.is_empty() && f.missing.is_empty(),
+        "{:?} {:?}",
+        a.missing,
+        f.missing
+    );
     let (ac, ar) = a.worst_rms();
     let (fc, fr) = f.worst_rms();
     println!("Gait2354 SO: activation RMS {ar:.4} ({ac}), force RMS {fr:.2} N ({fc})");
@@ -156,7 +220,10 @@ fn gait2354_static_optimisation_matches_opensim() {
 fn gait2354_inverse_dynamics_matches_opensim() {
     let Some(d) = refdata() else { return };
     let m = d.join("opensim-models/Gait2354_Simbody");
-    let setup = msfe::io::setup::read_inverse_dynamics_setup(&m.join("subject01_Setup_InverseDynamics.xml")).unwrap();
+    let setup = msfe::io::setup::read_inverse_dynamics_setup(
+        &m.join("subject01_Setup_InverseDynamics.xml"),
+    )
+    .unwrap();
     let mut files = TrialFiles::from_inverse_dynamics(&setup);
     files.coordinates = m.join("OutputReference/subject01_walk1_ik.mot");
     let trial = files.load().unwrap();

@@ -85,7 +85,10 @@ impl ExternalLoads {
                 path: path.to_path_buf(),
                 what: "data file",
                 name: data_path.display().to_string(),
-                context: format!(" (named in <datafile>, line {})", f.line(child(el, "datafile").unwrap_or(el))),
+                context: format!(
+                    " (named in <datafile>, line {})",
+                    f.line(child(el, "datafile").unwrap_or(el))
+                ),
             });
         }
         let data = read_sto(&data_path)?;
@@ -102,8 +105,10 @@ impl ExternalLoads {
                 forces.push(ExternalForceSpec {
                     name: n.attribute("name").unwrap_or("").to_string(),
                     applied_to_body: f.req_text(n, "applied_to_body")?.to_string(),
-                    force_expressed_in_body: opt("force_expressed_in_body").unwrap_or_else(|| "ground".into()),
-                    point_expressed_in_body: opt("point_expressed_in_body").unwrap_or_else(|| "ground".into()),
+                    force_expressed_in_body: opt("force_expressed_in_body")
+                        .unwrap_or_else(|| "ground".into()),
+                    point_expressed_in_body: opt("point_expressed_in_body")
+                        .unwrap_or_else(|| "ground".into()),
                     force_identifier: opt("force_identifier"),
                     point_identifier: opt("point_identifier"),
                     torque_identifier: opt("torque_identifier"),
@@ -113,23 +118,40 @@ impl ExternalLoads {
         let mut curves = Vec::new();
         for spec in &forces {
             let mut c: [Option<[Curve; 3]>; 3] = [None, None, None];
-            for (k, id) in [&spec.force_identifier, &spec.point_identifier, &spec.torque_identifier].iter().enumerate() {
+            for (k, id) in [
+                &spec.force_identifier,
+                &spec.point_identifier,
+                &spec.torque_identifier,
+            ]
+            .iter()
+            .enumerate()
+            {
                 if let Some(prefix) = id {
                     let cols: Result<Vec<Curve>> = ["x", "y", "z"]
                         .iter()
                         .map(|ax| {
                             let name = format!("{prefix}{ax}");
-                            data.column(&name).map(|col| Curve::new(&data.time, col)).map_err(|_| MsfeError::NotFound {
-                                path: data.path.clone(),
-                                what: "column",
-                                name,
-                                context: format!(" (external force '{}' in {})", spec.name, path.display()),
-                            })
+                            data.column(&name)
+                                .map(|col| Curve::new(&data.time, col))
+                                .map_err(|_| MsfeError::NotFound {
+                                    path: data.path.clone(),
+                                    what: "column",
+                                    name,
+                                    context: format!(
+                                        " (external force '{}' in {})",
+                                        spec.name,
+                                        path.display()
+                                    ),
+                                })
                         })
                         .collect();
                     let v = cols?;
                     let mut it = v.into_iter();
-                    c[k] = Some([it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])), it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])), it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0]))]);
+                    c[k] = Some([
+                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
+                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
+                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
+                    ]);
                 }
             }
             curves.push(c);
@@ -144,7 +166,11 @@ impl ExternalLoads {
 
     /// Force `i` at time `t`.
     pub fn sample(&self, i: usize, t: f64) -> ExternalForceSample {
-        let get = |k: usize| -> Option<[f64; 3]> { self.curves[i][k].as_ref().map(|c| [c[0].at(t), c[1].at(t), c[2].at(t)]) };
+        let get = |k: usize| -> Option<[f64; 3]> {
+            self.curves[i][k]
+                .as_ref()
+                .map(|c| [c[0].at(t), c[1].at(t), c[2].at(t)])
+        };
         ExternalForceSample {
             force: get(0),
             point: get(1),

@@ -102,6 +102,9 @@ pub fn append_force_set_file(model: &mut Model, path: &Path, replace: bool) -> R
     Ok(())
 }
 
+/// Axes of a standard joint, each with the index of the joint coordinate driving it.
+type AxisList = Vec<(Vector3<f64>, Option<usize>)>;
+
 struct RawJoint<'a> {
     node: Node<'a, 'a>,
     name: String,
@@ -154,22 +157,28 @@ impl<'f, 'a> Reader<'f, 'a> {
 
     fn body(&self, n: Node, name: &str) -> Result<BodyId> {
         let leaf = path_leaf(name);
-        self.bodies.get(leaf).copied().ok_or_else(|| MsfeError::NotFound {
-            path: self.f.path.clone(),
-            what: "body",
-            name: leaf.to_string(),
-            context: format!(" (line {})", self.f.line(n)),
-        })
+        self.bodies
+            .get(leaf)
+            .copied()
+            .ok_or_else(|| MsfeError::NotFound {
+                path: self.f.path.clone(),
+                what: "body",
+                name: leaf.to_string(),
+                context: format!(" (line {})", self.f.line(n)),
+            })
     }
 
     fn coord(&self, n: Node, name: &str) -> Result<CoordId> {
         let leaf = path_leaf(name);
-        self.coords.get(leaf).copied().ok_or_else(|| MsfeError::NotFound {
-            path: self.f.path.clone(),
-            what: "coordinate",
-            name: leaf.to_string(),
-            context: format!(" (line {})", self.f.line(n)),
-        })
+        self.coords
+            .get(leaf)
+            .copied()
+            .ok_or_else(|| MsfeError::NotFound {
+                path: self.f.path.clone(),
+                what: "coordinate",
+                name: leaf.to_string(),
+                context: format!(" (line {})", self.f.line(n)),
+            })
     }
 
     fn read_model(&mut self, m: Node<'a, 'a>) -> Result<Model> {
@@ -215,8 +224,8 @@ impl<'f, 'a> Reader<'f, 'a> {
                 ],
             };
             let inertia = Matrix3::new(
-                inertia[0], inertia[3], inertia[4], inertia[3], inertia[1], inertia[5],
-                inertia[4], inertia[5], inertia[2],
+                inertia[0], inertia[3], inertia[4], inertia[3], inertia[1], inertia[5], inertia[4],
+                inertia[5], inertia[2],
             );
             let mass = f.f64_or(*b, "mass", 0.0)?;
             if mass < 0.0 {
@@ -363,7 +372,8 @@ impl<'f, 'a> Reader<'f, 'a> {
         for c in set_members(m, "ConstraintSet") {
             match c.tag_name().name() {
                 "CoordinateCouplerConstraint" => {
-                    let enforced = f.bool_or(c, "isEnforced", true)? && !f.bool_or(c, "isDisabled", false)?;
+                    let enforced =
+                        f.bool_or(c, "isEnforced", true)? && !f.bool_or(c, "isDisabled", false)?;
                     if !enforced {
                         continue;
                     }
@@ -395,7 +405,11 @@ impl<'f, 'a> Reader<'f, 'a> {
                         independent: self.coord(c, names[0])?,
                         function,
                     });
-                    let dep = model.couplers.last().map(|k| k.dependent.index()).unwrap_or(0);
+                    let dep = model
+                        .couplers
+                        .last()
+                        .map(|k| k.dependent.index())
+                        .unwrap_or(0);
                     if model.coordinates[dep].motion_type != MotionType::Translational {
                         model.coordinates[dep].motion_type = MotionType::Coupled;
                     }
@@ -427,7 +441,10 @@ impl<'f, 'a> Reader<'f, 'a> {
             let mut total = Isometry3::identity();
             for _ in 0..8 {
                 let leaf = path_leaf(&target).to_string();
-                match frames.iter().find(|fr| fr.attribute("name") == Some(leaf.as_str())) {
+                match frames
+                    .iter()
+                    .find(|fr| fr.attribute("name") == Some(leaf.as_str()))
+                {
                     Some(fr) => {
                         let off = iso(
                             f.arr_or(*fr, "translation", [0.0; 3])?,
@@ -460,7 +477,13 @@ impl<'f, 'a> Reader<'f, 'a> {
         })
     }
 
-    fn read_coordinate(&mut self, c: Node, joint: usize, motion: MotionType, out: &mut Vec<Coordinate>) -> Result<CoordId> {
+    fn read_coordinate(
+        &mut self,
+        c: Node,
+        joint: usize,
+        motion: MotionType,
+        out: &mut Vec<Coordinate>,
+    ) -> Result<CoordId> {
         let f = self.f;
         let name = c
             .attribute("name")
@@ -499,15 +522,25 @@ impl<'f, 'a> Reader<'f, 'a> {
             }
         }
         match child(j, "coordinates") {
-            Some(c) => elements(c).filter(|e| e.tag_name().name() == "Coordinate").collect(),
+            Some(c) => elements(c)
+                .filter(|e| e.tag_name().name() == "Coordinate")
+                .collect(),
             None => Vec::new(),
         }
     }
 
-    fn read_joint_kind(&mut self, j: Node<'a, 'a>, jidx: usize, coords: &mut Vec<Coordinate>) -> Result<(JointKind, Vec<CoordId>)> {
+    fn read_joint_kind(
+        &mut self,
+        j: Node<'a, 'a>,
+        jidx: usize,
+        coords: &mut Vec<Coordinate>,
+    ) -> Result<(JointKind, Vec<CoordId>)> {
         let f = self.f;
         if f.bool_or(j, "reverse", false)? {
-            return Err(f.err(j, "reversed joints (<reverse>true</reverse>) are not supported"));
+            return Err(f.err(
+                j,
+                "reversed joints (<reverse>true</reverse>) are not supported",
+            ));
         }
         let kind = j.tag_name().name();
         let cnodes = self.joint_coordinate_nodes(j);
@@ -525,7 +558,7 @@ impl<'f, 'a> Reader<'f, 'a> {
         let ez = Vector3::z();
         // Standard joints: (rotation axes, translation axes) each with the index of the
         // joint coordinate that drives it.
-        let standard: Option<(Vec<(Vector3<f64>, Option<usize>)>, Vec<(Vector3<f64>, Option<usize>)>)> = match kind {
+        let standard: Option<(AxisList, AxisList)> = match kind {
             "WeldJoint" => return Ok((JointKind::Weld, Vec::new())),
             "PinJoint" => Some((vec![(ez, Some(0))], vec![])),
             "SliderJoint" => Some((vec![], vec![(ex, Some(0))])),
@@ -546,7 +579,11 @@ impl<'f, 'a> Reader<'f, 'a> {
             if cnodes.len() != needed {
                 return Err(f.err(
                     j,
-                    format!("{kind} '{}' needs {needed} coordinates, found {}", j.attribute("name").unwrap_or(""), cnodes.len()),
+                    format!(
+                        "{kind} '{}' needs {needed} coordinates, found {}",
+                        j.attribute("name").unwrap_or(""),
+                        cnodes.len()
+                    ),
                 ));
             }
             let mut ids = Vec::new();
@@ -558,7 +595,9 @@ impl<'f, 'a> Reader<'f, 'a> {
                 };
                 ids.push(self.read_coordinate(*c, jidx, motion, coords)?);
             }
-            let mk = |list: &[(Vector3<f64>, Option<usize>)], axes: [Vector3<f64>; 3]| -> [TransformAxis; 3] {
+            let mk = |list: &[(Vector3<f64>, Option<usize>)],
+                      axes: [Vector3<f64>; 3]|
+             -> [TransformAxis; 3] {
                 let mut out = [fixed(axes[0]), fixed(axes[1]), fixed(axes[2])];
                 for (slot, (ax, ci)) in list.iter().enumerate() {
                     out[slot] = TransformAxis {
@@ -581,11 +620,28 @@ impl<'f, 'a> Reader<'f, 'a> {
         }
 
         // CustomJoint: coordinates first (motion type from the axes that use them).
-        let st = child(j, "SpatialTransform").ok_or_else(|| f.err(j, "CustomJoint lacks <SpatialTransform>"))?;
-        let axes: Vec<Node> = elements(st).filter(|e| e.tag_name().name() == "TransformAxis").collect();
-        let axis_node = |name: &str| axes.iter().find(|a| a.attribute("name") == Some(name)).copied();
+        let st = child(j, "SpatialTransform")
+            .ok_or_else(|| f.err(j, "CustomJoint lacks <SpatialTransform>"))?;
+        let axes: Vec<Node> = elements(st)
+            .filter(|e| e.tag_name().name() == "TransformAxis")
+            .collect();
+        let axis_node = |name: &str| {
+            axes.iter()
+                .find(|a| a.attribute("name") == Some(name))
+                .copied()
+        };
         let mut motion_of: HashMap<String, MotionType> = HashMap::new();
-        for (k, nm) in ["rotation1", "rotation2", "rotation3", "translation1", "translation2", "translation3"].iter().enumerate() {
+        for (k, nm) in [
+            "rotation1",
+            "rotation2",
+            "rotation3",
+            "translation1",
+            "translation2",
+            "translation3",
+        ]
+        .iter()
+        .enumerate()
+        {
             if let Some(a) = axis_node(nm) {
                 for c in f.text(a, "coordinates").unwrap_or("").split_whitespace() {
                     motion_of.entry(c.to_string()).or_insert(if k < 3 {
@@ -606,10 +662,24 @@ impl<'f, 'a> Reader<'f, 'a> {
             let Some(a) = axis_node(nm) else {
                 return Ok(fixed(default_axis));
             };
-            let axis = Vector3::from(f.arr_or(a, "axis", [default_axis.x, default_axis.y, default_axis.z])?);
-            let names: Vec<&str> = f.text(a, "coordinates").unwrap_or("").split_whitespace().collect();
+            let axis = Vector3::from(f.arr_or(
+                a,
+                "axis",
+                [default_axis.x, default_axis.y, default_axis.z],
+            )?);
+            let names: Vec<&str> = f
+                .text(a, "coordinates")
+                .unwrap_or("")
+                .split_whitespace()
+                .collect();
             if names.len() > 1 {
-                return Err(f.err(a, format!("transform axis '{nm}' takes {} coordinates; one is supported", names.len())));
+                return Err(f.err(
+                    a,
+                    format!(
+                        "transform axis '{nm}' takes {} coordinates; one is supported",
+                        names.len()
+                    ),
+                ));
             }
             let coordinate = match names.first() {
                 Some(n) => Some(self.coord(a, n)?),
@@ -626,7 +696,11 @@ impl<'f, 'a> Reader<'f, 'a> {
                 function,
             })
         };
-        let rotations = [read_axis("rotation1", ex)?, read_axis("rotation2", ey)?, read_axis("rotation3", ez)?];
+        let rotations = [
+            read_axis("rotation1", ex)?,
+            read_axis("rotation2", ey)?,
+            read_axis("rotation3", ez)?,
+        ];
         let translations = [
             read_axis("translation1", ex)?,
             read_axis("translation2", ey)?,
@@ -662,19 +736,31 @@ impl<'f, 'a> Reader<'f, 'a> {
         if FUNCTION_TAGS.contains(&node.tag_name().name()) {
             return self.function(node);
         }
-        self.function_opt(node)?
-            .ok_or_else(|| self.f.err(node, format!("<{}> holds no function", node.tag_name().name())))
+        self.function_opt(node)?.ok_or_else(|| {
+            self.f.err(
+                node,
+                format!("<{}> holds no function", node.tag_name().name()),
+            )
+        })
     }
 
     fn function(&self, n: Node) -> Result<Function> {
         let f = self.f;
         let xy = |ends: SplineEnds| -> Result<CubicSpline> {
-            let x = f.vec_opt(n, "x")?.ok_or_else(|| f.err(n, "spline lacks <x>"))?;
-            let y = f.vec_opt(n, "y")?.ok_or_else(|| f.err(n, "spline lacks <y>"))?;
+            let x = f
+                .vec_opt(n, "x")?
+                .ok_or_else(|| f.err(n, "spline lacks <x>"))?;
+            let y = f
+                .vec_opt(n, "y")?
+                .ok_or_else(|| f.err(n, "spline lacks <y>"))?;
             if x.len() != y.len() {
-                return Err(f.err(n, format!("spline has {} x and {} y values", x.len(), y.len())));
+                return Err(f.err(
+                    n,
+                    format!("spline has {} x and {} y values", x.len(), y.len()),
+                ));
             }
-            CubicSpline::new(x, y, ends).ok_or_else(|| f.err(n, "spline needs at least two strictly increasing x values"))
+            CubicSpline::new(x, y, ends)
+                .ok_or_else(|| f.err(n, "spline needs at least two strictly increasing x values"))
         };
         Ok(match n.tag_name().name() {
             "Constant" => Function::Constant {
@@ -688,13 +774,19 @@ impl<'f, 'a> Reader<'f, 'a> {
                 }
             }
             "PolynomialFunction" => Function::Polynomial {
-                coefficients: f.vec_opt(n, "coefficients")?.unwrap_or_else(|| vec![1.0, 0.0]),
+                coefficients: f
+                    .vec_opt(n, "coefficients")?
+                    .unwrap_or_else(|| vec![1.0, 0.0]),
             },
             "SimmSpline" => Function::SimmSpline(xy(SplineEnds::DividedDifferences)?),
             "NaturalCubicSpline" => Function::NaturalCubicSpline(xy(SplineEnds::Natural)?),
             "PiecewiseLinearFunction" => {
-                let x = f.vec_opt(n, "x")?.ok_or_else(|| f.err(n, "function lacks <x>"))?;
-                let y = f.vec_opt(n, "y")?.ok_or_else(|| f.err(n, "function lacks <y>"))?;
+                let x = f
+                    .vec_opt(n, "x")?
+                    .ok_or_else(|| f.err(n, "function lacks <x>"))?;
+                let y = f
+                    .vec_opt(n, "y")?
+                    .ok_or_else(|| f.err(n, "function lacks <y>"))?;
                 if x.len() != y.len() || x.is_empty() || x.windows(2).any(|w| w[1] <= w[0]) {
                     return Err(f.err(n, "PiecewiseLinearFunction needs equal numbers of strictly increasing x and y"));
                 }
@@ -799,7 +891,13 @@ impl<'f, 'a> Reader<'f, 'a> {
             });
         }
         if points.len() < 2 {
-            return Err(f.err(gp, format!("path of '{}' has fewer than two points", m.attribute("name").unwrap_or(""))));
+            return Err(f.err(
+                gp,
+                format!(
+                    "path of '{}' has fewer than two points",
+                    m.attribute("name").unwrap_or("")
+                ),
+            ));
         }
         let mut wraps = Vec::new();
         for w in set_members(gp, "PathWrapSet") {
@@ -843,7 +941,8 @@ impl<'f, 'a> Reader<'f, 'a> {
                 "Vmax" => "max_contraction_velocity",
                 t => t,
             };
-            if let Some(b) = xml::parse_bool(text).filter(|_| text.chars().all(char::is_alphabetic)) {
+            if let Some(b) = xml::parse_bool(text).filter(|_| text.chars().all(char::is_alphabetic))
+            {
                 map.insert(key.to_string(), Value::Bool(b));
             } else if let Some(v) = xml::parse_real(text) {
                 let v = v.clamp(-1e300, 1e300);
@@ -863,11 +962,15 @@ impl<'f, 'a> Reader<'f, 'a> {
         let muscle = |props: Value| -> Result<MuscleParams> {
             let bad = |e: serde_json::Error| f.err(n, format!("muscle '{name}': {e}"));
             Ok(match kind {
-                "Thelen2003Muscle" => MuscleParams::Thelen2003(serde_json::from_value::<Thelen2003Params>(props).map_err(bad)?),
-                "Millard2012EquilibriumMuscle" => {
-                    MuscleParams::Millard2012(serde_json::from_value::<Millard2012Params>(props).map_err(bad)?)
-                }
-                _ => MuscleParams::DeGroote2016(serde_json::from_value::<DeGroote2016Params>(props).map_err(bad)?),
+                "Thelen2003Muscle" => MuscleParams::Thelen2003(
+                    serde_json::from_value::<Thelen2003Params>(props).map_err(bad)?,
+                ),
+                "Millard2012EquilibriumMuscle" => MuscleParams::Millard2012(
+                    serde_json::from_value::<Millard2012Params>(props).map_err(bad)?,
+                ),
+                _ => MuscleParams::DeGroote2016(
+                    serde_json::from_value::<DeGroote2016Params>(props).map_err(bad)?,
+                ),
             })
         };
         match kind {
@@ -935,7 +1038,8 @@ impl<'f, 'a> Reader<'f, 'a> {
                     lower_limit: f.f64_or(n, "lower_limit", d.lower_limit)?,
                     damping: f.f64_or(n, "damping", d.damping)?,
                     transition: f.f64_or(n, "transition", d.transition)?,
-                    rotational: model.coordinates[c.index()].motion_type != MotionType::Translational,
+                    rotational: model.coordinates[c.index()].motion_type
+                        != MotionType::Translational,
                 };
                 crate::ms::coordinate_limit_force::CoordinateLimitForce::new(&name, &params)
                     .map_err(|e| f.err(n, e.to_string()))?;

@@ -54,7 +54,10 @@ pub enum AnalysisSpec {
     StaticOptimization(StaticOptimizationSettings),
     MuscleAnalysis(MuscleAnalysisSettings),
     /// Analyses that only report states (`StatesReporter`) or that kneeplan does not run.
-    Other { kind: String, name: String },
+    Other {
+        kind: String,
+        name: String,
+    },
 }
 
 /// An `AnalyzeTool` setup with its paths resolved.
@@ -101,7 +104,10 @@ fn tool<'a>(f: &XmlFile<'a>, kind: &str) -> Result<roxmltree::Node<'a, 'a>> {
             root,
             format!(
                 "expected an <{kind}> setup, found <{}>",
-                elements(root).next().map(|e| e.tag_name().name()).unwrap_or("nothing")
+                elements(root)
+                    .next()
+                    .map(|e| e.tag_name().name())
+                    .unwrap_or("nothing")
             ),
         )
     })
@@ -115,7 +121,10 @@ fn existing(f: &XmlFile, node: roxmltree::Node, tag: &str, rel: &str) -> Result<
             path: f.path.clone(),
             what: "file",
             name: p.display().to_string(),
-            context: format!(" (named in <{tag}>, line {})", f.line(child(node, tag).unwrap_or(node))),
+            context: format!(
+                " (named in <{tag}>, line {})",
+                f.line(child(node, tag).unwrap_or(node))
+            ),
         });
     }
     Ok(p)
@@ -171,16 +180,41 @@ pub fn read_analyze_setup(path: &Path) -> Result<AnalyzeSetup> {
                     start_time,
                     end_time,
                     step_interval: interval,
-                    use_model_force_set: f.bool_or(a, "use_model_force_set", d.use_model_force_set)?,
-                    activation_exponent: f.f64_or(a, "activation_exponent", d.activation_exponent)?,
-                    use_muscle_physiology: f.bool_or(a, "use_muscle_physiology", d.use_muscle_physiology)?,
-                    convergence_criterion: f.f64_or(a, "optimizer_convergence_criterion", d.convergence_criterion)?,
-                    max_iterations: f.f64_or(a, "optimizer_max_iterations", d.max_iterations as f64)? as usize,
+                    use_model_force_set: f.bool_or(
+                        a,
+                        "use_model_force_set",
+                        d.use_model_force_set,
+                    )?,
+                    activation_exponent: f.f64_or(
+                        a,
+                        "activation_exponent",
+                        d.activation_exponent,
+                    )?,
+                    use_muscle_physiology: f.bool_or(
+                        a,
+                        "use_muscle_physiology",
+                        d.use_muscle_physiology,
+                    )?,
+                    convergence_criterion: f.f64_or(
+                        a,
+                        "optimizer_convergence_criterion",
+                        d.convergence_criterion,
+                    )?,
+                    max_iterations: f.f64_or(
+                        a,
+                        "optimizer_max_iterations",
+                        d.max_iterations as f64,
+                    )? as usize,
                 })
             }
             "MuscleAnalysis" => {
                 let list = |tag: &str| -> Vec<String> {
-                    let v: Vec<String> = f.text(a, tag).unwrap_or("all").split_whitespace().map(str::to_string).collect();
+                    let v: Vec<String> = f
+                        .text(a, tag)
+                        .unwrap_or("all")
+                        .split_whitespace()
+                        .map(str::to_string)
+                        .collect();
                     if v.iter().any(|s| s.eq_ignore_ascii_case("all")) {
                         Vec::new()
                     } else {
@@ -215,7 +249,11 @@ pub fn read_analyze_setup(path: &Path) -> Result<AnalyzeSetup> {
         coordinates_file,
         speeds_file: opt_file(&f, t, "speeds_file")?,
         external_loads_file: opt_file(&f, t, "external_loads_file")?,
-        lowpass_cutoff_frequency_for_coordinates: f.f64_or(t, "lowpass_cutoff_frequency_for_coordinates", -1.0)?,
+        lowpass_cutoff_frequency_for_coordinates: f.f64_or(
+            t,
+            "lowpass_cutoff_frequency_for_coordinates",
+            -1.0,
+        )?,
         analyses,
     })
 }
@@ -227,17 +265,37 @@ pub fn read_inverse_dynamics_setup(path: &Path) -> Result<InverseDynamicsSetup> 
     let f = XmlFile::new(path, &doc);
     let t = tool(&f, "InverseDynamicsTool")?;
     let model_file = existing(&f, t, "model_file", f.req_text(t, "model_file")?)?;
-    let coordinates_file = existing(&f, t, "coordinates_file", f.req_text(t, "coordinates_file")?)?;
+    let coordinates_file = existing(
+        &f,
+        t,
+        "coordinates_file",
+        f.req_text(t, "coordinates_file")?,
+    )?;
     Ok(InverseDynamicsSetup {
         path: path.to_path_buf(),
-        name: t.attribute("name").unwrap_or("inverse_dynamics").to_string(),
+        name: t
+            .attribute("name")
+            .unwrap_or("inverse_dynamics")
+            .to_string(),
         model_file,
         results_directory: dir_of(&f, f.text(t, "results_directory").unwrap_or("Results")),
         time_range: f.arr_or(t, "time_range", [f64::NEG_INFINITY, f64::INFINITY])?,
-        forces_to_exclude: f.text(t, "forces_to_exclude").unwrap_or("").split_whitespace().map(str::to_string).collect(),
+        forces_to_exclude: f
+            .text(t, "forces_to_exclude")
+            .unwrap_or("")
+            .split_whitespace()
+            .map(str::to_string)
+            .collect(),
         external_loads_file: opt_file(&f, t, "external_loads_file")?,
         coordinates_file,
-        lowpass_cutoff_frequency_for_coordinates: f.f64_or(t, "lowpass_cutoff_frequency_for_coordinates", -1.0)?,
-        output_gen_force_file: f.text(t, "output_gen_force_file").unwrap_or("inverse_dynamics.sto").to_string(),
+        lowpass_cutoff_frequency_for_coordinates: f.f64_or(
+            t,
+            "lowpass_cutoff_frequency_for_coordinates",
+            -1.0,
+        )?,
+        output_gen_force_file: f
+            .text(t, "output_gen_force_file")
+            .unwrap_or("inverse_dynamics.sto")
+            .to_string(),
     })
 }

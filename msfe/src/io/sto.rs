@@ -140,12 +140,22 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
         .get(li)
         .ok_or_else(|| perr(end + 1, "no column labels after 'endheader'".into()))?;
     let all: Vec<String> = if header.contains('\t') {
-        header.split('\t').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect()
+        header
+            .split('\t')
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+            .collect()
     } else {
         header.split_whitespace().map(str::to_string).collect()
     };
     if all.is_empty() || !all[0].eq_ignore_ascii_case("time") {
-        return Err(perr(li + 1, format!("first column label must be 'time', found '{}'", all.first().map(String::as_str).unwrap_or(""))));
+        return Err(perr(
+            li + 1,
+            format!(
+                "first column label must be 'time', found '{}'",
+                all.first().map(String::as_str).unwrap_or("")
+            ),
+        ));
     }
     let labels: Vec<String> = all[1..].to_vec();
     let mut table = Table::new(lines[0].trim(), labels);
@@ -162,11 +172,23 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
         let mut t = 0.0;
         for (c, w) in l.split_whitespace().enumerate() {
             if c >= ncol {
-                return Err(perr(k + 1, format!("{} values, but {} column labels", l.split_whitespace().count(), ncol)));
+                return Err(perr(
+                    k + 1,
+                    format!(
+                        "{} values, but {} column labels",
+                        l.split_whitespace().count(),
+                        ncol
+                    ),
+                ));
             }
             let v: f64 = crate::io::xml::parse_real(w)
                 .or_else(|| w.parse::<f64>().ok())
-                .ok_or_else(|| perr(k + 1, format!("column '{}': expected a number, found '{w}'", all[c])))?;
+                .ok_or_else(|| {
+                    perr(
+                        k + 1,
+                        format!("column '{}': expected a number, found '{w}'", all[c]),
+                    )
+                })?;
             if !v.is_finite() {
                 return Err(MsfeError::NotFinite {
                     path: path.to_path_buf(),
@@ -186,7 +208,10 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
         }
         if let Some(&prev) = table.time.last() {
             if t < prev {
-                return Err(perr(k + 1, format!("time {t} decreases (previous row {prev})")));
+                return Err(perr(
+                    k + 1,
+                    format!("time {t} decreases (previous row {prev})"),
+                ));
             }
         }
         table.push_row(t, &row);
@@ -204,7 +229,11 @@ pub fn format_sto(table: &Table, precision: usize) -> String {
     let _ = writeln!(s, "version=1");
     let _ = writeln!(s, "nRows={}", table.nrows());
     let _ = writeln!(s, "nColumns={}", table.labels.len() + 1);
-    let _ = writeln!(s, "inDegrees={}", if table.in_degrees { "yes" } else { "no" });
+    let _ = writeln!(
+        s,
+        "inDegrees={}",
+        if table.in_degrees { "yes" } else { "no" }
+    );
     if !table.description.is_empty() {
         let _ = writeln!(s, "{}", table.description);
     }

@@ -101,7 +101,12 @@ impl<'a> XmlFile<'a> {
     }
 
     /// Exactly `N` numbers in child `tag`, or `default` when absent.
-    pub fn arr_or<const N: usize>(&self, node: Node, tag: &str, default: [f64; N]) -> Result<[f64; N]> {
+    pub fn arr_or<const N: usize>(
+        &self,
+        node: Node,
+        tag: &str,
+        default: [f64; N],
+    ) -> Result<[f64; N]> {
         match self.vec_opt(node, tag)? {
             None => Ok(default),
             Some(v) => v.as_slice().try_into().map_err(|_| {
@@ -166,7 +171,9 @@ pub fn set_members<'a, 'b>(node: Node<'a, 'b>, tag: &str) -> Vec<Node<'a, 'b>> {
         None => Vec::new(),
         Some(s) => match child(s, "objects") {
             Some(o) => elements(o).collect(),
-            None => elements(s).filter(|e| e.tag_name().name() != "groups").collect(),
+            None => elements(s)
+                .filter(|e| e.tag_name().name() != "groups")
+                .collect(),
         },
     }
 }
@@ -186,5 +193,9 @@ pub fn parse<'a>(path: &Path, text: &'a str) -> Result<Document<'a>> {
 
 /// The last component of an OpenSim component path (`/bodyset/femur_r` → `femur_r`).
 pub fn path_leaf(s: &str) -> &str {
-    s.trim().trim_end_matches('/').rsplit('/').next().unwrap_or(s)
+    s.trim()
+        .trim_end_matches('/')
+        .rsplit('/')
+        .next()
+        .unwrap_or(s)
 }

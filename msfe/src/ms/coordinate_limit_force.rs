@@ -87,19 +87,19 @@ impl CoordinateLimitForce {
                 expected: expected.to_string(),
             })
         };
-        if !(p.upper_stiffness >= 0.0) {
+        if p.upper_stiffness.is_nan() || p.upper_stiffness < 0.0 {
             return bad("upper_stiffness", p.upper_stiffness, ">= 0");
         }
-        if !(p.lower_stiffness >= 0.0) {
+        if p.lower_stiffness.is_nan() || p.lower_stiffness < 0.0 {
             return bad("lower_stiffness", p.lower_stiffness, ">= 0");
         }
-        if !(p.damping >= 0.0) {
+        if p.damping.is_nan() || p.damping < 0.0 {
             return bad("damping", p.damping, ">= 0");
         }
-        if !(p.transition > 0.0) {
+        if p.transition.is_nan() || p.transition <= 0.0 {
             return bad("transition", p.transition, "> 0");
         }
-        if !(p.lower_limit <= p.upper_limit) {
+        if p.lower_limit.is_nan() || p.upper_limit.is_nan() || p.lower_limit > p.upper_limit {
             return bad("lower_limit", p.lower_limit, "<= upper_limit");
         }
         let w = if p.rotational {

@@ -111,7 +111,15 @@ impl<'m> InverseDynamics<'m> {
 
     /// Generalized forces of a wrench (force `f` through ground point `p`, plus torque `t`)
     /// on `body`, added into `tau`.
-    pub fn add_body_wrench(&self, fk: &FrameKinematics, body: BodyId, f: &Vector3<f64>, p: &Vector3<f64>, t: &Vector3<f64>, tau: &mut [f64]) {
+    pub fn add_body_wrench(
+        &self,
+        fk: &FrameKinematics,
+        body: BodyId,
+        f: &Vector3<f64>,
+        p: &Vector3<f64>,
+        t: &Vector3<f64>,
+        tau: &mut [f64],
+    ) {
         let m_o = p.cross(f) + t;
         for &j in &self.chain[body.index()] {
             for &c in &self.model.joints[j].coordinates {
@@ -123,7 +131,14 @@ impl<'m> InverseDynamics<'m> {
 
     /// τ = M q̈ + C − G − Jᵀ w_ext for every coordinate (constraints ignored, as OpenSim's
     /// inverse dynamics tool reports them).
-    pub fn solve(&self, fk: &FrameKinematics, q: &[f64], u: &[f64], udot: &[f64], loads: &[BodyLoad]) -> Vec<f64> {
+    pub fn solve(
+        &self,
+        fk: &FrameKinematics,
+        q: &[f64],
+        u: &[f64],
+        udot: &[f64],
+        loads: &[BodyLoad],
+    ) -> Vec<f64> {
         let m = self.model;
         let nb = m.bodies.len();
         let mut w = vec![Vector3::zeros(); nb];
@@ -134,7 +149,13 @@ impl<'m> InverseDynamics<'m> {
         let umax = u.iter().fold(0.0f64, |s, x| s.max(x.abs()));
         let amax = udot.iter().fold(0.0f64, |s, x| s.max(x.abs()));
         let h = 1e-3 / (1.0 + umax + amax.sqrt());
-        let qs = |s: f64| -> Vec<f64> { q.iter().zip(u).zip(udot).map(|((q, u), a)| q + s * u + 0.5 * s * s * a).collect() };
+        let qs = |s: f64| -> Vec<f64> {
+            q.iter()
+                .zip(u)
+                .zip(udot)
+                .map(|((q, u), a)| q + s * u + 0.5 * s * s * a)
+                .collect()
+        };
         let (qp, qm) = (qs(h), qs(-h));
         for (j, joint) in m.joints.iter().enumerate() {
             let (p, b) = (joint.parent.index(), joint.child.index());
@@ -152,7 +173,11 @@ impl<'m> InverseDynamics<'m> {
             let d = poses[b].p - poses[p].p;
             w[b] = w[p] + w_rel_g;
             alpha[b] = alpha[p] + rgp * a_rel + w[p].cross(&w_rel_g);
-            a[b] = a[p] + alpha[p].cross(&d) + w[p].cross(&w[p].cross(&d)) + 2.0 * w[p].cross(&rd_g) + rgp * rdd;
+            a[b] = a[p]
+                + alpha[p].cross(&d)
+                + w[p].cross(&w[p].cross(&d))
+                + 2.0 * w[p].cross(&rd_g)
+                + rgp * rdd;
         }
         // Wrenches about the ground origin.
         let mut force = vec![Vector3::zeros(); nb];
@@ -193,7 +218,9 @@ impl<'m> InverseDynamics<'m> {
 mod tests {
     use super::*;
     use crate::ms::function::Function;
-    use crate::ms::model::{Body, CoordId, Coordinate, Joint, JointKind, MotionType, TransformAxis};
+    use crate::ms::model::{
+        Body, CoordId, Coordinate, Joint, JointKind, MotionType, TransformAxis,
+    };
     use nalgebra::Isometry3;
 
     fn pendulum() -> Model {
@@ -201,7 +228,10 @@ mod tests {
             axis: ax,
             coordinate: c.map(CoordId),
             function: if c.is_some() {
-                Function::Linear { slope: 1.0, intercept: 0.0 }
+                Function::Linear {
+                    slope: 1.0,
+                    intercept: 0.0,
+                }
             } else {
                 Function::Constant { value: 0.0 }
             },
@@ -210,7 +240,13 @@ mod tests {
             name: "pendulum".into(),
             gravity: Vector3::new(0.0, -9.81, 0.0),
             bodies: vec![
-                Body { name: "ground".into(), mass: 0.0, mass_center: Vector3::zeros(), inertia: Matrix3::zeros(), wrap_objects: vec![] },
+                Body {
+                    name: "ground".into(),
+                    mass: 0.0,
+                    mass_center: Vector3::zeros(),
+                    inertia: Matrix3::zeros(),
+                    wrap_objects: vec![],
+                },
                 Body {
                     name: "rod".into(),
                     mass: 2.0,
@@ -226,8 +262,16 @@ mod tests {
                 parent_offset: Isometry3::identity(),
                 child_offset: Isometry3::identity(),
                 kind: JointKind::Custom {
-                    rotations: [axis(Vector3::z(), Some(0)), axis(Vector3::x(), None), axis(Vector3::y(), None)],
-                    translations: [axis(Vector3::x(), None), axis(Vector3::y(), None), axis(Vector3::z(), None)],
+                    rotations: [
+                        axis(Vector3::z(), Some(0)),
+                        axis(Vector3::x(), None),
+                        axis(Vector3::y(), None),
+                    ],
+                    translations: [
+                        axis(Vector3::x(), None),
+                        axis(Vector3::y(), None),
+                        axis(Vector3::z(), None),
+                    ],
                 },
                 coordinates: vec![CoordId(0)],
             }],
@@ -270,12 +314,24 @@ mod tests {
         model_no_g.gravity = Vector3::zeros();
         let id2 = InverseDynamics::new(&model_no_g);
         let fk = id2.frame_kinematics(&[0.0]);
-        let load = BodyLoad { body: BodyId(1), force: Vector3::new(5.0, 0.0, 0.0), point: Vector3::new(0.0, -1.0, 0.0), torque: Vector3::zeros() };
+        let load = BodyLoad {
+            body: BodyId(1),
+            force: Vector3::new(5.0, 0.0, 0.0),
+            point: Vector3::new(0.0, -1.0, 0.0),
+            torque: Vector3::zeros(),
+        };
         let tau = id2.solve(&fk, &[0.0], &[0.0], &[0.0], &[load]);
         // r × F = (0,-1,0) × (5,0,0) = (0,0,5); the joint must supply −5.
         assert!((tau[0] + 5.0).abs() < 1e-9, "{}", tau[0]);
         let mut g = vec![0.0];
-        id.add_body_wrench(&fk, BodyId(1), &load.force, &load.point, &load.torque, &mut g);
+        id.add_body_wrench(
+            &fk,
+            BodyId(1),
+            &load.force,
+            &load.point,
+            &load.torque,
+            &mut g,
+        );
         assert!((g[0] - 5.0).abs() < 1e-9);
     }
 }

@@ -88,6 +88,8 @@ pub struct TransformAxis {
 }
 
 /// The motion a joint allows between its parent frame F and child frame M.
+// Joints are read once and stored by value in one list; boxing the custom variant buys nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub enum JointKind {
     /// Three rotations (body-fixed, about their axes in order) then three translations
@@ -134,6 +136,8 @@ pub struct BodyPoint {
 }
 
 /// One point of a muscle path.
+// Points are stored by value in one list per path; boxing would cost an indirection per point.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub enum PathPoint {
     Fixed(BodyPoint),

@@ -88,11 +88,12 @@ impl Motion {
             let coord = &model.coordinates[c];
             match column_for(table, model, c) {
                 Some(i) => {
-                    let scale = if table.in_degrees && coord.motion_type != MotionType::Translational {
-                        std::f64::consts::PI / 180.0
-                    } else {
-                        1.0
-                    };
+                    let scale =
+                        if table.in_degrees && coord.motion_type != MotionType::Translational {
+                            std::f64::consts::PI / 180.0
+                        } else {
+                            1.0
+                        };
                     cols.push(table.columns[i].iter().map(|v| v * scale).collect());
                 }
                 None if coord.locked || model.is_dependent(crate::ms::model::CoordId(c as u32)) => {
@@ -125,7 +126,9 @@ impl Motion {
         }
         // Repeated time stamps (a duplicated last row is common) keep their first row.
         if time.windows(2).any(|w| w[1] == w[0]) {
-            let keep: Vec<usize> = (0..time.len()).filter(|&i| i == 0 || time[i] != time[i - 1]).collect();
+            let keep: Vec<usize> = (0..time.len())
+                .filter(|&i| i == 0 || time[i] != time[i - 1])
+                .collect();
             time = keep.iter().map(|&i| time[i]).collect();
             for c in cols.iter_mut() {
                 *c = keep.iter().map(|&i| c[i]).collect();
@@ -139,8 +142,12 @@ impl Motion {
             });
         }
         // Splines are fitted over the window and SPLINE_MARGIN samples either side.
-        let (w0, w1) = settings.window.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        let first = time.partition_point(|&t| t < w0 - 1e-9).saturating_sub(SPLINE_MARGIN);
+        let (w0, w1) = settings
+            .window
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        let first = time
+            .partition_point(|&t| t < w0 - 1e-9)
+            .saturating_sub(SPLINE_MARGIN);
         let last = (time.partition_point(|&t| t <= w1 + 1e-9) + SPLINE_MARGIN).min(time.len());
         if first > 0 || last < time.len() {
             time = time[first..last].to_vec();
@@ -160,11 +167,13 @@ impl Motion {
         let mut u = vec![vec![0.0; nq]; nr];
         let mut udot = vec![vec![0.0; nq]; nr];
         for c in 0..nq {
-            let s = NaturalSpline::new(5, &time, &cols[c]).ok_or_else(|| MsfeError::Invalid(format!(
-                "{}: cannot fit a spline to coordinate '{}'",
-                table.path.display(),
-                model.coordinates[c].name
-            )))?;
+            let s = NaturalSpline::new(5, &time, &cols[c]).ok_or_else(|| {
+                MsfeError::Invalid(format!(
+                    "{}: cannot fit a spline to coordinate '{}'",
+                    table.path.display(),
+                    model.coordinates[c].name
+                ))
+            })?;
             match settings.acceleration {
                 AccelerationMethod::SecondDerivative => {
                     for (r, &t) in out_t.iter().enumerate() {
@@ -177,7 +186,10 @@ impl Motion {
                 AccelerationMethod::SplineOfSpeeds => {
                     let speeds: Vec<f64> = time.iter().map(|&t| s.derivative(t)).collect();
                     let su = NaturalSpline::new(5, &time, &speeds).ok_or_else(|| {
-                        MsfeError::Invalid(format!("cannot fit a spline to the speed of '{}'", model.coordinates[c].name))
+                        MsfeError::Invalid(format!(
+                            "cannot fit a spline to the speed of '{}'",
+                            model.coordinates[c].name
+                        ))
                     })?;
                     for (r, &t) in out_t.iter().enumerate() {
                         q[r][c] = s.value(t);
@@ -198,7 +210,11 @@ impl Motion {
                 }
             }
         }
-        let pad_offset = if settings.lowpass_hz >= 0.0 { pad_rows } else { 0 };
+        let pad_offset = if settings.lowpass_hz >= 0.0 {
+            pad_rows
+        } else {
+            0
+        };
         Ok(Motion {
             step: keep.iter().map(|&i| i + first - pad_offset).collect(),
             time: out_t,
@@ -220,7 +236,10 @@ impl Motion {
 /// spline when the samples are not already uniform.
 fn uniform(t: &[f64], cols: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let n = t.len();
-    let dtmin = t.windows(2).map(|w| w[1] - w[0]).fold(f64::INFINITY, f64::min);
+    let dtmin = t
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
     let avg = (t[n - 1] - t[0]) / (n - 1) as f64;
     if avg - dtmin <= 1e-9 * avg.abs().max(1.0) || dtmin <= 0.0 {
         return (t.to_vec(), cols.to_vec());
@@ -231,7 +250,10 @@ fn uniform(t: &[f64], cols: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
         .iter()
         .map(|c| match NaturalSpline::new(5, t, c) {
             Some(s) => tu.iter().map(|&x| s.value(x)).collect(),
-            None => tu.iter().map(|&x| crate::io::sto::interp_linear(t, c, x)).collect(),
+            None => tu
+                .iter()
+                .map(|&x| crate::io::sto::interp_linear(t, c, x))
+                .collect(),
         })
         .collect();
     (tu, cu)

@@ -49,7 +49,13 @@ pub fn active_points(path: &GeometryPath, poses: &[Frame], q: &[f64], out: &mut 
 }
 
 /// Length of a path [m] for body poses and coordinates; `scratch` avoids allocation.
-pub fn path_length(model: &Model, path: &GeometryPath, poses: &[Frame], q: &[f64], scratch: &mut Vec<Vector3<f64>>) -> f64 {
+pub fn path_length(
+    model: &Model,
+    path: &GeometryPath,
+    poses: &[Frame],
+    q: &[f64],
+    scratch: &mut Vec<Vector3<f64>>,
+) -> f64 {
     active_points(path, poses, q, scratch);
     if path.wraps.is_empty() {
         return polyline_length(scratch);

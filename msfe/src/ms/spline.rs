@@ -62,7 +62,11 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Tab 
                 d = a[s2][0] * ndu[rk as usize][pk];
             }
             let j1 = if rk >= -1 { 1 } else { (-rk) as usize };
-            let j2 = if (r as isize - 1) <= pk as isize { k - 1 } else { p - r };
+            let j2 = if (r as isize - 1) <= pk as isize {
+                k - 1
+            } else {
+                p - r
+            };
             for j in j1..=j2 {
                 let idx = (rk + j as isize) as usize;
                 a[s2][j] = (a[s1][j] - a[s1][j - 1]) / ndu[pk + 1][idx];
@@ -163,8 +167,8 @@ fn solve_banded(
     for k in (0..n).rev() {
         let mut s = rhs[k];
         let end = (k + width).min(n);
-        for j in k + 1..end {
-            s -= get(&a, &start, k, j) * x[j];
+        for (j, xj) in x.iter().enumerate().take(end).skip(k + 1) {
+            s -= get(&a, &start, k, j) * xj;
         }
         x[k] = s / get(&a, &start, k, k);
     }
@@ -178,7 +182,12 @@ impl NaturalSpline {
     pub fn new(degree: usize, x: &[f64], y: &[f64]) -> Option<NaturalSpline> {
         let n = x.len();
         let m = degree.div_ceil(2);
-        if degree % 2 == 0 || degree > MAX_P || n != y.len() || n < m.max(2) || x.windows(2).any(|w| w[1] <= w[0]) {
+        if degree.is_multiple_of(2)
+            || degree > MAX_P
+            || n != y.len()
+            || n < m.max(2)
+            || x.windows(2).any(|w| w[1] <= w[0])
+        {
             return None;
         }
         let p = degree;
@@ -204,20 +213,20 @@ impl NaturalSpline {
         // End conditions at x0: derivatives m..=2m-2 vanish.
         let s0 = span_of(x[0]);
         let d0 = basis_derivs(&knots, s0, x[0], p, nd);
-        for k in m..=(2 * m - 2) {
-            rows.push((s0 - p, d0[k][..=p].to_vec()));
+        for row in &d0[m..=(2 * m - 2)] {
+            rows.push((s0 - p, row[..=p].to_vec()));
             rhs.push(0.0);
         }
-        for i in 0..n {
-            let s = span_of(x[i]);
-            let d = basis_derivs(&knots, s, x[i], p, 0);
+        for (&xi, &yi) in x.iter().zip(y) {
+            let s = span_of(xi);
+            let d = basis_derivs(&knots, s, xi, p, 0);
             rows.push((s - p, d[0][..=p].to_vec()));
-            rhs.push(y[i]);
+            rhs.push(yi);
         }
         let s1 = span_of(x[n - 1]);
         let d1 = basis_derivs(&knots, s1, x[n - 1], p, nd);
-        for k in m..=(2 * m - 2) {
-            rows.push((s1 - p, d1[k][..=p].to_vec()));
+        for row in &d1[m..=(2 * m - 2)] {
+            rows.push((s1 - p, row[..=p].to_vec()));
             rhs.push(0.0);
         }
         debug_assert_eq!(rows.len(), nb);
@@ -262,11 +271,11 @@ impl NaturalSpline {
         for (k, o) in out.iter_mut().enumerate() {
             let mut s = 0.0;
             let mut fact = 1.0;
-            for j in k..=nmax.min(p) {
+            for (j, aj) in at.iter().enumerate().take(nmax.min(p) + 1).skip(k) {
                 if j > k {
                     fact *= (j - k) as f64;
                 }
-                s += at[j] * h.powi((j - k) as i32) / fact;
+                s += aj * h.powi((j - k) as i32) / fact;
             }
             *o = s;
         }

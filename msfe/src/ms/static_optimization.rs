@@ -96,7 +96,12 @@ pub struct SoFrame {
 
 enum PassiveLaw {
     Limit(CoordId, CoordinateLimitForce),
-    Spring { c: CoordId, k: f64, q0: f64, visc: f64 },
+    Spring {
+        c: CoordId,
+        k: f64,
+        q0: f64,
+        visc: f64,
+    },
 }
 
 /// A prepared static-optimisation problem for one model.
@@ -116,7 +121,7 @@ pub struct StaticOptimization<'m> {
 
 impl<'m> StaticOptimization<'m> {
     pub fn new(model: &'m Model, settings: SoSettings) -> Result<Self> {
-        if !(settings.activation_exponent >= 1.0) {
+        if settings.activation_exponent.is_nan() || settings.activation_exponent < 1.0 {
             return Err(crate::MsfeError::InvalidParameter {
                 component: "static optimisation".into(),
                 parameter: "activation_exponent",
@@ -124,20 +129,33 @@ impl<'m> StaticOptimization<'m> {
                 expected: ">= 1".into(),
             });
         }
-        let muscle_idx: Vec<usize> = (0..model.muscles.len()).filter(|&i| model.muscles[i].enabled).collect();
+        let muscle_idx: Vec<usize> = (0..model.muscles.len())
+            .filter(|&i| model.muscles[i].enabled)
+            .collect();
         let muscles = muscle_idx
             .iter()
             .map(|&i| Muscle::new(&model.muscles[i].name, &model.muscles[i].params))
             .collect::<Result<Vec<_>>>()?;
-        let actuator_idx = (0..model.actuators.len()).filter(|&i| model.actuators[i].enabled).collect();
+        let actuator_idx = (0..model.actuators.len())
+            .filter(|&i| model.actuators[i].enabled)
+            .collect();
         let passive = model
             .passive_forces
             .iter()
             .map(|p| match p {
-                PassiveForce::CoordinateLimit { name, coordinate, params } => {
-                    CoordinateLimitForce::new(name, params).map(|l| PassiveLaw::Limit(*coordinate, l))
-                }
-                PassiveForce::SpringGeneralized { coordinate, stiffness, rest_length, viscosity, .. } => Ok(PassiveLaw::Spring {
+                PassiveForce::CoordinateLimit {
+                    name,
+                    coordinate,
+                    params,
+                } => CoordinateLimitForce::new(name, params)
+                    .map(|l| PassiveLaw::Limit(*coordinate, l)),
+                PassiveForce::SpringGeneralized {
+                    coordinate,
+                    stiffness,
+                    rest_length,
+                    viscosity,
+                    ..
+                } => Ok(PassiveLaw::Spring {
                     c: *coordinate,
                     k: *stiffness,
                     q0: *rest_length,
@@ -167,7 +185,11 @@ impl<'m> StaticOptimization<'m> {
         self.muscle_idx
             .iter()
             .map(|&i| self.model.muscles[i].name.clone())
-            .chain(self.actuator_idx.iter().map(|&i| self.model.actuators[i].name.clone()))
+            .chain(
+                self.actuator_idx
+                    .iter()
+                    .map(|&i| self.model.actuators[i].name.clone()),
+            )
             .collect()
     }
 
@@ -181,7 +203,15 @@ impl<'m> StaticOptimization<'m> {
     }
 
     /// Solves one frame. `loads` are the external loads in ground.
-    pub fn solve_frame(&self, paths: &mut PathEvaluator, time: f64, q: &[f64], u: &[f64], udot: &[f64], loads: &[BodyLoad]) -> SoFrame {
+    pub fn solve_frame(
+        &self,
+        paths: &mut PathEvaluator,
+        time: f64,
+        q: &[f64],
+        u: &[f64],
+        udot: &[f64],
+        loads: &[BodyLoad],
+    ) -> SoFrame {
         let m = self.model;
         let fk: FrameKinematics = self.id.frame_kinematics(q);
         let mut tau = self.id.solve(&fk, q, u, udot, loads);
@@ -213,7 +243,11 @@ impl<'m> StaticOptimization<'m> {
         paths.lengths(q, &mut lengths);
         let mut arms = vec![vec![0.0; nmodel]; self.independent.len()];
         paths.moment_arms(q, &self.independent, &mut arms);
-        let free_rows: Vec<usize> = self.free.iter().map(|c| self.independent.iter().position(|x| x == c).unwrap_or(0)).collect();
+        let free_rows: Vec<usize> = self
+            .free
+            .iter()
+            .map(|c| self.independent.iter().position(|x| x == c).unwrap_or(0))
+            .collect();
         let nf = self.free.len();
         let na = self.actuator_idx.len();
         let n = nm + na;
@@ -222,7 +256,12 @@ impl<'m> StaticOptimization<'m> {
         let mut lb = vec![0.0; n];
         let mut ub = vec![0.0; n];
         for (i, (&mi, law)) in self.muscle_idx.iter().zip(&self.muscles).enumerate() {
-            let vmt: f64 = self.independent.iter().enumerate().map(|(k, c)| -arms[k][mi] * u[c.index()]).sum();
+            let vmt: f64 = self
+                .independent
+                .iter()
+                .enumerate()
+                .map(|(k, c)| -arms[k][mi] * u[c.index()])
+                .sum();
             let st = law.rigid_tendon(lengths[mi], vmt);
             let fmax = if self.settings.use_muscle_physiology {
                 st.active_force_at_full_activation
@@ -251,18 +290,43 @@ impl<'m> StaticOptimization<'m> {
             let mut g = vec![0.0; m.nq()];
             match &act.kind {
                 ActuatorKind::Coordinate(c) => g[c.index()] = 1.0,
-                ActuatorKind::Point { body, point, point_is_global, direction, force_is_global } => {
+                ActuatorKind::Point {
+                    body,
+                    point,
+                    point_is_global,
+                    direction,
+                    force_is_global,
+                } => {
                     let pose = fk.poses[body.index()];
-                    let p = if *point_is_global { *point } else { pose.point(point) };
-                    let d = if *force_is_global { *direction } else { pose.r * direction };
+                    let p = if *point_is_global {
+                        *point
+                    } else {
+                        pose.point(point)
+                    };
+                    let d = if *force_is_global {
+                        *direction
+                    } else {
+                        pose.r * direction
+                    };
                     let d = d.try_normalize(1e-15).unwrap_or(zero);
                     self.id.add_body_wrench(&fk, *body, &d, &p, &zero, &mut g);
                 }
-                ActuatorKind::Torque { body_a, body_b, axis, torque_is_global } => {
-                    let ax = if *torque_is_global { *axis } else { fk.poses[body_a.index()].r * axis };
+                ActuatorKind::Torque {
+                    body_a,
+                    body_b,
+                    axis,
+                    torque_is_global,
+                } => {
+                    let ax = if *torque_is_global {
+                        *axis
+                    } else {
+                        fk.poses[body_a.index()].r * axis
+                    };
                     let ax = ax.try_normalize(1e-15).unwrap_or(zero);
-                    self.id.add_body_wrench(&fk, *body_a, &zero, &zero, &ax, &mut g);
-                    self.id.add_body_wrench(&fk, *body_b, &zero, &zero, &(-ax), &mut g);
+                    self.id
+                        .add_body_wrench(&fk, *body_a, &zero, &zero, &ax, &mut g);
+                    self.id
+                        .add_body_wrench(&fk, *body_b, &zero, &zero, &(-ax), &mut g);
                 }
             }
             for k in &m.couplers {
@@ -292,7 +356,15 @@ impl<'m> StaticOptimization<'m> {
 }
 
 /// Solves min Σ|xᵢ|ᵖ s.t. A x = b, lb ≤ x ≤ ub with Clarabel.
-fn solve_qp(a: &[f64], b: &[f64], lb: &[f64], ub: &[f64], nf: usize, n: usize, s: &SoSettings) -> (Vec<f64>, FrameStatus, u32) {
+fn solve_qp(
+    a: &[f64],
+    b: &[f64],
+    lb: &[f64],
+    ub: &[f64],
+    nf: usize,
+    n: usize,
+    s: &SoSettings,
+) -> (Vec<f64>, FrameStatus, u32) {
     use clarabel::algebra::CscMatrix;
     use clarabel::solver::*;
     let p = s.activation_exponent;
@@ -303,7 +375,12 @@ fn solve_qp(a: &[f64], b: &[f64], lb: &[f64], ub: &[f64], nf: usize, n: usize, s
     let mut rows: Vec<Vec<(usize, f64)>> = Vec::new();
     let mut rhs = Vec::new();
     for r in 0..nf {
-        rows.push((0..n).filter(|&i| a[r * n + i] != 0.0).map(|i| (i, a[r * n + i])).collect());
+        rows.push(
+            (0..n)
+                .filter(|&i| a[r * n + i] != 0.0)
+                .map(|i| (i, a[r * n + i]))
+                .collect(),
+        );
         rhs.push(b[r]);
     }
     let mut nonneg = 0;
@@ -388,29 +465,68 @@ mod tests {
     #[test]
     fn two_muscles_one_joint_by_hand() {
         // min a1² + a2² s.t. 2 a1 + 1 a2 = 1 → a = (2, 1)/5.
-        let (x, st, _) = solve_qp(&[2.0, 1.0], &[1.0], &[0.0, 0.0], &[1.0, 1.0], 1, 2, &SoSettings::default());
+        let (x, st, _) = solve_qp(
+            &[2.0, 1.0],
+            &[1.0],
+            &[0.0, 0.0],
+            &[1.0, 1.0],
+            1,
+            2,
+            &SoSettings::default(),
+        );
         assert_eq!(st, FrameStatus::Solved);
-        assert!((x[0] - 0.4).abs() < 1e-7 && (x[1] - 0.2).abs() < 1e-7, "{x:?}");
+        assert!(
+            (x[0] - 0.4).abs() < 1e-7 && (x[1] - 0.2).abs() < 1e-7,
+            "{x:?}"
+        );
         // An upper bound that binds: 2 a1 + a2 = 2.8 with a ≤ 1 → a1 = 1, a2 = 0.8.
-        let (x, _, _) = solve_qp(&[2.0, 1.0], &[2.8], &[0.0, 0.0], &[1.0, 1.0], 1, 2, &SoSettings::default());
-        assert!((x[0] - 1.0).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6, "{x:?}");
+        let (x, _, _) = solve_qp(
+            &[2.0, 1.0],
+            &[2.8],
+            &[0.0, 0.0],
+            &[1.0, 1.0],
+            1,
+            2,
+            &SoSettings::default(),
+        );
+        assert!(
+            (x[0] - 1.0).abs() < 1e-6 && (x[1] - 0.8).abs() < 1e-6,
+            "{x:?}"
+        );
     }
 
     #[test]
     fn other_exponents_through_power_cones() {
         // min a1³ + a2³ s.t. a1 + a2 = 1 with equal strengths → a = (0.5, 0.5); with
         // strengths 2 and 1: 3a1²/2 = 3a2² → a1 = √2 a2, 2a1 + a2 = 1.
-        let s = SoSettings { activation_exponent: 3.0, ..Default::default() };
+        let s = SoSettings {
+            activation_exponent: 3.0,
+            ..Default::default()
+        };
         let (x, st, _) = solve_qp(&[2.0, 1.0], &[1.0], &[0.0, 0.0], &[1.0, 1.0], 1, 2, &s);
-        assert!(matches!(st, FrameStatus::Solved | FrameStatus::AlmostSolved));
+        assert!(matches!(
+            st,
+            FrameStatus::Solved | FrameStatus::AlmostSolved
+        ));
         let a2 = 1.0 / (2.0 * 2f64.sqrt() + 1.0);
-        assert!((x[1] - a2).abs() < 1e-5 && (x[0] - 2f64.sqrt() * a2).abs() < 1e-5, "{x:?}");
+        assert!(
+            (x[1] - a2).abs() < 1e-5 && (x[0] - 2f64.sqrt() * a2).abs() < 1e-5,
+            "{x:?}"
+        );
     }
 
     #[test]
     fn infeasible_frames_are_reported() {
         // 2 a1 + a2 = 5 cannot be met with a ≤ 1.
-        let (_, st, _) = solve_qp(&[2.0, 1.0], &[5.0], &[0.0, 0.0], &[1.0, 1.0], 1, 2, &SoSettings::default());
+        let (_, st, _) = solve_qp(
+            &[2.0, 1.0],
+            &[5.0],
+            &[0.0, 0.0],
+            &[1.0, 1.0],
+            1,
+            2,
+            &SoSettings::default(),
+        );
         assert!(matches!(st, FrameStatus::Failed(_)), "{st:?}");
     }
 }

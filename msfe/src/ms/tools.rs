@@ -93,7 +93,10 @@ impl TrialFiles {
             append_force_set_file(&mut model, f, self.replace_force_set && k == 0)?;
         }
         let coordinates = read_sto(&self.coordinates)?;
-        let (a, b) = (coordinates.time[0], coordinates.time[coordinates.nrows() - 1]);
+        let (a, b) = (
+            coordinates.time[0],
+            coordinates.time[coordinates.nrows() - 1],
+        );
         let t0 = self.t0.unwrap_or(a);
         let t1 = self.t1.unwrap_or(b);
         coordinates.check_range(t0, t1)?;
@@ -102,13 +105,20 @@ impl TrialFiles {
                 let e = ExternalLoads::read(p)?;
                 e.data.check_range(t0, t1)?;
                 for f in &e.forces {
-                    for body in [&f.applied_to_body, &f.force_expressed_in_body, &f.point_expressed_in_body] {
+                    for body in [
+                        &f.applied_to_body,
+                        &f.force_expressed_in_body,
+                        &f.point_expressed_in_body,
+                    ] {
                         if model.body_id(body).is_none() {
                             return Err(MsfeError::NotFound {
                                 path: p.clone(),
                                 what: "body",
                                 name: body.clone(),
-                                context: format!(" (external force '{}'; the model has no such body)", f.name),
+                                context: format!(
+                                    " (external force '{}'; the model has no such body)",
+                                    f.name
+                                ),
                             });
                         }
                     }
@@ -133,18 +143,37 @@ impl TrialFiles {
 
 /// External loads at time `t` in ground, and OpenSim's record values of each
 /// (force, point in the applied body, torque).
-pub fn external_loads_at(model: &Model, ext: &ExternalLoads, t: f64, poses: &[Frame]) -> (Vec<BodyLoad>, Vec<f64>) {
+pub fn external_loads_at(
+    model: &Model,
+    ext: &ExternalLoads,
+    t: f64,
+    poses: &[Frame],
+) -> (Vec<BodyLoad>, Vec<f64>) {
     let mut loads = Vec::new();
     let mut record = Vec::new();
     for (i, spec) in ext.forces.iter().enumerate() {
         let s = ext.sample(i, t);
-        let body = model.body_id(&spec.applied_to_body).unwrap_or(BodyId::GROUND);
-        let fb = poses[model.body_id(&spec.force_expressed_in_body).unwrap_or(BodyId::GROUND).index()];
-        let pb = poses[model.body_id(&spec.point_expressed_in_body).unwrap_or(BodyId::GROUND).index()];
+        let body = model
+            .body_id(&spec.applied_to_body)
+            .unwrap_or(BodyId::GROUND);
+        let fb = poses[model
+            .body_id(&spec.force_expressed_in_body)
+            .unwrap_or(BodyId::GROUND)
+            .index()];
+        let pb = poses[model
+            .body_id(&spec.point_expressed_in_body)
+            .unwrap_or(BodyId::GROUND)
+            .index()];
         let ab = poses[body.index()];
-        let force = s.force.map(|f| fb.r * Vector3::from(f)).unwrap_or_else(Vector3::zeros);
+        let force = s
+            .force
+            .map(|f| fb.r * Vector3::from(f))
+            .unwrap_or_else(Vector3::zeros);
         let point_g = s.point.map(|p| pb.point(&Vector3::from(p))).unwrap_or(ab.p);
-        let torque = s.torque.map(|t| fb.r * Vector3::from(t)).unwrap_or_else(Vector3::zeros);
+        let torque = s
+            .torque
+            .map(|t| fb.r * Vector3::from(t))
+            .unwrap_or_else(Vector3::zeros);
         if s.force.is_some() {
             record.extend_from_slice(force.as_slice());
             if s.point.is_some() {
@@ -155,7 +184,12 @@ pub fn external_loads_at(model: &Model, ext: &ExternalLoads, t: f64, poses: &[Fr
         if s.torque.is_some() {
             record.extend_from_slice(torque.as_slice());
         }
-        loads.push(BodyLoad { body, force, point: point_g, torque });
+        loads.push(BodyLoad {
+            body,
+            force,
+            point: point_g,
+            torque,
+        });
     }
     (loads, record)
 }
@@ -186,32 +220,47 @@ pub fn recorded_rows(motion: &Motion, t0: f64, t1: f64, step_interval: usize) ->
     let n = rows.len();
     rows.iter()
         .enumerate()
-        .filter(|(i, r)| *i == 0 || *i + 1 == n || motion.step[**r] % k == 0)
+        .filter(|(i, r)| *i == 0 || *i + 1 == n || motion.step[**r].is_multiple_of(k))
         .map(|(_, r)| *r)
         .collect()
 }
 
 /// Results of a muscle analysis: `(file suffix, table)`, e.g. `("Length", …)`,
 /// `("MomentArm_knee_angle_r", …)`.
-pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], step_interval: usize) -> Result<Vec<(String, Table)>> {
+pub fn muscle_analysis(
+    trial: &Trial,
+    muscles: &[String],
+    coords: &[String],
+    step_interval: usize,
+) -> Result<Vec<(String, Table)>> {
     let model = &trial.model;
-    let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
-        lowpass_hz: trial.lowpass_hz,
-        acceleration: AccelerationMethod::SplineOfSpeeds,
-        window: Some((trial.t0, trial.t1)),
-    })?;
+    let motion = Motion::from_table(
+        model,
+        &trial.coordinates,
+        MotionSettings {
+            lowpass_hz: trial.lowpass_hz,
+            acceleration: AccelerationMethod::SplineOfSpeeds,
+            window: Some((trial.t0, trial.t1)),
+        },
+    )?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let midx: Vec<usize> = if muscles.is_empty() {
         (0..model.muscles.len()).collect()
     } else {
         muscles
             .iter()
-            .map(|n| model.muscles.iter().position(|m| &m.name == n).ok_or_else(|| MsfeError::NotFound {
-                path: PathBuf::from(&model.name),
-                what: "muscle",
-                name: n.clone(),
-                context: " (in the muscle list)".into(),
-            }))
+            .map(|n| {
+                model
+                    .muscles
+                    .iter()
+                    .position(|m| &m.name == n)
+                    .ok_or_else(|| MsfeError::NotFound {
+                        path: PathBuf::from(&model.name),
+                        what: "muscle",
+                        name: n.clone(),
+                        context: " (in the muscle list)".into(),
+                    })
+            })
             .collect::<Result<_>>()?
     };
     let cids: Vec<CoordId> = if coords.is_empty() {
@@ -219,16 +268,24 @@ pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], ste
     } else {
         coords
             .iter()
-            .map(|n| model.coord_id(n).ok_or_else(|| MsfeError::NotFound {
-                path: PathBuf::from(&model.name),
-                what: "coordinate",
-                name: n.clone(),
-                context: " (in the moment-arm coordinate list)".into(),
-            }))
+            .map(|n| {
+                model.coord_id(n).ok_or_else(|| MsfeError::NotFound {
+                    path: PathBuf::from(&model.name),
+                    what: "coordinate",
+                    name: n.clone(),
+                    context: " (in the moment-arm coordinate list)".into(),
+                })
+            })
             .collect::<Result<_>>()?
     };
-    let laws = midx.iter().map(|&i| Muscle::new(&model.muscles[i].name, &model.muscles[i].params)).collect::<Result<Vec<_>>>()?;
-    let labels: Vec<String> = midx.iter().map(|&i| model.muscles[i].name.clone()).collect();
+    let laws = midx
+        .iter()
+        .map(|&i| Muscle::new(&model.muscles[i].name, &model.muscles[i].params))
+        .collect::<Result<Vec<_>>>()?;
+    let labels: Vec<String> = midx
+        .iter()
+        .map(|&i| model.muscles[i].name.clone())
+        .collect();
     let nm = model.muscles.len();
     // Per row: lengths and moment arms (in parallel over rows).
     let per_row: Vec<(Vec<f64>, Vec<Vec<f64>>)> = rows
@@ -245,14 +302,20 @@ pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], ste
         )
         .collect();
     let mk = |suffix: &str| {
-        let mut t = Table::new(&format!("{}_MuscleAnalysis_{suffix}", trial.name), labels.clone());
+        let mut t = Table::new(
+            &format!("{}_MuscleAnalysis_{suffix}", trial.name),
+            labels.clone(),
+        );
         t.description = format!("{suffix} of each muscle (SI units), computed by kneeplan.");
         t
     };
     let mut length = mk("Length");
     let mut fiber = mk("FiberLength");
     let mut tendon = mk("TendonLength");
-    let mut arm_tables: Vec<Table> = cids.iter().map(|c| mk(&format!("MomentArm_{}", model.coordinates[c.index()].name))).collect();
+    let mut arm_tables: Vec<Table> = cids
+        .iter()
+        .map(|c| mk(&format!("MomentArm_{}", model.coordinates[c.index()].name)))
+        .collect();
     for (k, &r) in rows.iter().enumerate() {
         let t = motion.time[r];
         let (l, arms) = &per_row[k];
@@ -281,9 +344,16 @@ pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], ste
             tab.push_row(t, &row);
         }
     }
-    let mut out = vec![("Length".to_string(), length), ("FiberLength".to_string(), fiber), ("TendonLength".to_string(), tendon)];
+    let mut out = vec![
+        ("Length".to_string(), length),
+        ("FiberLength".to_string(), fiber),
+        ("TendonLength".to_string(), tendon),
+    ];
     for (c, tab) in cids.iter().zip(arm_tables) {
-        out.push((format!("MomentArm_{}", model.coordinates[c.index()].name), tab));
+        out.push((
+            format!("MomentArm_{}", model.coordinates[c.index()].name),
+            tab,
+        ));
     }
     Ok(out)
 }
@@ -292,17 +362,31 @@ pub fn muscle_analysis(trial: &Trial, muscles: &[String], coords: &[String], ste
 /// `<coordinate>_moment` or `_force`).
 pub fn inverse_dynamics(trial: &Trial) -> Result<Table> {
     let model = &trial.model;
-    let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
-        lowpass_hz: trial.lowpass_hz,
-        acceleration: AccelerationMethod::SecondDerivative,
-        window: Some((trial.t0, trial.t1)),
-    })?;
+    let motion = Motion::from_table(
+        model,
+        &trial.coordinates,
+        MotionSettings {
+            lowpass_hz: trial.lowpass_hz,
+            acceleration: AccelerationMethod::SecondDerivative,
+            window: Some((trial.t0, trial.t1)),
+        },
+    )?;
     let rows = motion.rows_in(trial.t0, trial.t1);
     let id = InverseDynamics::new(model);
     let labels: Vec<String> = model
         .coordinates
         .iter()
-        .map(|c| format!("{}_{}", c.name, if c.motion_type == MotionType::Translational { "force" } else { "moment" }))
+        .map(|c| {
+            format!(
+                "{}_{}",
+                c.name,
+                if c.motion_type == MotionType::Translational {
+                    "force"
+                } else {
+                    "moment"
+                }
+            )
+        })
         .collect();
     let taus: Vec<Vec<f64>> = rows
         .par_iter()
@@ -343,14 +427,22 @@ impl SoRun {
 }
 
 /// Static optimisation of a trial.
-pub fn static_optimization(trial: &Trial, settings: &SoSettings, step_interval: usize) -> Result<SoRun> {
+pub fn static_optimization(
+    trial: &Trial,
+    settings: &SoSettings,
+    step_interval: usize,
+) -> Result<SoRun> {
     let model = &trial.model;
     let so = StaticOptimization::new(model, settings.clone())?;
-    let motion = Motion::from_table(model, &trial.coordinates, MotionSettings {
-        lowpass_hz: trial.lowpass_hz,
-        acceleration: AccelerationMethod::SplineOfSpeeds,
-        window: Some((trial.t0, trial.t1)),
-    })?;
+    let motion = Motion::from_table(
+        model,
+        &trial.coordinates,
+        MotionSettings {
+            lowpass_hz: trial.lowpass_hz,
+            acceleration: AccelerationMethod::SplineOfSpeeds,
+            window: Some((trial.t0, trial.t1)),
+        },
+    )?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let frames: Vec<(SoFrame, Vec<f64>)> = rows
         .par_iter()
@@ -365,7 +457,10 @@ pub fn static_optimization(trial: &Trial, settings: &SoSettings, step_interval: 
                     }
                     None => (Vec::new(), Vec::new()),
                 };
-                (so.solve_frame(pe, t, &motion.q[r], &motion.u[r], &motion.udot[r], &loads), record)
+                (
+                    so.solve_frame(pe, t, &motion.q[r], &motion.u[r], &motion.udot[r], &loads),
+                    record,
+                )
             },
         )
         .collect();
