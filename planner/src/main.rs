@@ -87,6 +87,14 @@ enum MsVerb {
         /// force-length-velocity state.
         #[arg(long)]
         no_muscle_physiology: bool,
+        /// Return the interior-point central-path point at this barrier weight instead of
+        /// the exact optimum (OpenSim compatibility: OpenSim's IPOPT stops near its
+        /// convergence criterion).
+        #[arg(long)]
+        central_path_weight: Option<f64>,
+        /// With a setup file, return the exact optimum instead of OpenSim's stopping point.
+        #[arg(long)]
+        exact: bool,
     },
 }
 
@@ -277,6 +285,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             trial,
             activation_exponent,
             no_muscle_physiology,
+            central_path_weight,
+            exact,
         }) => {
             let (files, setup) = trial.resolve(false)?;
             let mut so = StaticOptimizationSettings::default();
@@ -299,6 +309,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 activation_exponent: activation_exponent.unwrap_or(so.activation_exponent),
                 use_muscle_physiology: so.use_muscle_physiology && !no_muscle_physiology,
                 max_iterations: so.max_iterations.max(50) as u32,
+                central_path_weight: central_path_weight.or_else(|| {
+                    // An OpenSim setup asks for OpenSim's answer: the interior point where
+                    // IPOPT stops at the setup's convergence criterion.
+                    (setup.is_some() && !exact).then(|| {
+                        msfe::ms::static_optimization::OPENSIM_CENTRAL_PATH_PER_CRITERION
+                            * so.convergence_criterion
+                    })
+                }),
                 ..Default::default()
             };
             let run = tools::static_optimization(&t, &settings, so.step_interval)?;

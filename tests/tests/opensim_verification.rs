@@ -4,7 +4,7 @@ use std::path::Path;
 
 use kneeplan_tests::{compare, read, refdata};
 use msfe::io::setup::read_analyze_setup;
-use msfe::ms::static_optimization::SoSettings;
+use msfe::ms::static_optimization::{SoSettings, OPENSIM_CENTRAL_PATH_PER_CRITERION};
 use msfe::ms::tools::{self, TrialFiles};
 
 fn muscle_analysis_case(
@@ -134,7 +134,12 @@ fn ankle_spring_static_optimisation_matches_opensim() {
     let c = d.join("opensim-core/so_ankle_spring");
     let setup = read_analyze_setup(&c.join("staticoptimization_spring_Setup.xml")).unwrap();
     let trial = TrialFiles::from_analyze(&setup).load().unwrap();
-    let run = tools::static_optimization(&trial, &SoSettings::default(), 10).unwrap();
+    // The setup's convergence criterion 1e-4, as `kneeplan ms so --setup` uses it.
+    let settings = SoSettings {
+        central_path_weight: Some(OPENSIM_CENTRAL_PATH_PER_CRITERION * 1e-4),
+        ..Default::default()
+    };
+    let run = tools::static_optimization(&trial, &settings, 10).unwrap();
     assert!(run.failures().is_empty(), "{:?}", run.failures());
     // 84 recorded frames, as OpenSim's step_interval 10 gives.
     assert_eq!(run.activation.nrows(), 84);
@@ -160,18 +165,29 @@ fn ankle_spring_static_optimisation_matches_opensim() {
     println!("ankle spring SO: activation RMS {ar:.4} ({ac}), force RMS {fr:.2} N ({fc}), worst frame {mx:.2} N ({mc} at {mt:.3} s)");
     // 0.025: the tolerance of OpenSim's own test.
     assert!(ar <= 0.025, "activation RMS {ar} ({ac})");
-    // OpenSim's test allows 3 N; its IPOPT stops at 1e-4 on an objective dominated by the
-    // residual actuators, so its muscle share is not converged (kneeplan's is the exact
-    // optimum with the same net joint moments). 6 N bounds that difference; every column
-    // but tib_ant_l is within 3 N.
-    assert!(fr <= 6.0, "force RMS {fr} N ({fc})");
-    let over3: Vec<&String> = f
-        .per_column
-        .iter()
-        .filter(|c| c.1 > 3.0)
-        .map(|c| &c.0)
-        .collect();
-    assert!(over3.len() <= 1, "columns over 3 N: {over3:?}");
+    // 3 N: the tolerance of OpenSim's own test.
+    assert!(fr <= 3.0, "force RMS {fr} N ({fc})");
+    // The exact optimum differs from OpenSim's unconverged answer (its IPOPT stops at 1e-4 on
+    // an objective dominated by the residuals) but meets the same joint moments with an
+    // objective no larger.
+    let exact = tools::static_optimization(&trial, &SoSettings::default(), 10).unwrap();
+    let e = compare(&exact.force, &run.force, |_| false);
+    println!(
+        "exact optimum against OpenSim's stopping point: force RMS {:.2} N",
+        e.worst_rms().1
+    );
+    let j =
+        |f: &msfe::ms::static_optimization::SoFrame| f.controls.iter().map(|x| x * x).sum::<f64>();
+    for (fx, fc) in exact.frames.iter().zip(&run.frames) {
+        // 1e-9 relative: both are solved to 1e-8 or better.
+        assert!(j(fx) <= j(fc) * (1.0 + 1e-9), "objective at {}", fx.time);
+        assert!(
+            fx.residual < 1e-5 && fc.residual < 1e-5,
+            "{} {}",
+            fx.residual,
+            fc.residual
+        );
+    }
 }
 
 #[test]
