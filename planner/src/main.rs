@@ -312,10 +312,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 central_path_weight: central_path_weight.or_else(|| {
                     // An OpenSim setup asks for OpenSim's answer: the interior point where
                     // IPOPT stops at the setup's convergence criterion.
-                    (setup.is_some() && !exact).then(|| {
+                    (setup.is_some() && !exact).then_some(
                         msfe::ms::static_optimization::OPENSIM_CENTRAL_PATH_PER_CRITERION
-                            * so.convergence_criterion
-                    })
+                            * so.convergence_criterion,
+                    )
                 }),
                 ..Default::default()
             };

@@ -245,15 +245,19 @@ mod tests {
             .collect();
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let s = CubicSpline::new(xs.clone(), ys, SplineEnds::DividedDifferences).unwrap();
-        // Interior points: at and beyond the last knot the spline extrapolates linearly.
-        for k in 0..49 {
+        // Interior points: at and beyond the end knots the spline extrapolates linearly.
+        for k in 1..49 {
             let x = xs[0] + (xs[8] - xs[0]) * k as f64 / 49.0;
             let [v, d1, d2] = s.eval(x);
             // Exact for cubics up to round-off (values of order 10).
             assert!((v - f(x)).abs() < 1e-10, "{x}: {v} vs {}", f(x));
             assert!((d1 - (1.5 * x * x - 2.0 * x + 2.0)).abs() < 1e-9);
             // Curvature from a tridiagonal solve: round-off amplified by 1/h² (h ≈ 0.4).
-            assert!((d2 - (3.0 * x - 2.0)).abs() < 1e-6);
+            assert!(
+                (d2 - (3.0 * x - 2.0)).abs() < 1e-6,
+                "{x}: {d2} vs {}",
+                3.0 * x - 2.0
+            );
         }
     }
 

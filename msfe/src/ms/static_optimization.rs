@@ -428,7 +428,6 @@ fn central_path_point(
         let d = g + am.transpose() * nu;
         (d.norm_squared() + r.norm_squared()).sqrt()
     };
-    let mut nu = DVector::zeros(nf);
     for it in 0..100u32 {
         let xv = DVector::from_column_slice(&x);
         let r = &am * &xv - &bv;
@@ -476,9 +475,8 @@ fn central_path_point(
             t *= 0.5;
         }
         x = xn;
-        nu = new_nu;
         let scale = 1.0 + bv.amax();
-        if dx.amax() * t < 1e-13 * (1.0 + xv.amax()) && merit(&x, &nu) < 1e-9 * scale {
+        if dx.amax() * t < 1e-13 * (1.0 + xv.amax()) && merit(&x, &new_nu) < 1e-9 * scale {
             return Some((x, it + 1));
         }
     }
