@@ -412,25 +412,8 @@ fn central_path_point(
         .collect();
     let am = DMatrix::from_row_slice(nf, n, a);
     let bv = DVector::from_column_slice(b);
-    let merit = |x: &[f64], nu: &DVector<f64>| -> f64 {
-        let xv = DVector::from_column_slice(x);
-        let r = &am * &xv - &bv;
-        let mut g = DVector::zeros(n);
-        for i in 0..n {
-            g[i] = 2.0 * x[i];
-            if fin(lb[i]) {
-                g[i] -= mu / (x[i] - lb[i]);
-            }
-            if fin(ub[i]) {
-                g[i] += mu / (ub[i] - x[i]);
-            }
-        }
-        let d = g + am.transpose() * nu;
-        (d.norm_squared() + r.norm_squared()).sqrt()
-    };
-    for it in 0..100u32 {
-        let xv = DVector::from_column_slice(&x);
-        let r = &am * &xv - &bv;
+    // Gradient of the barrier objective and the inverse of its (diagonal) Hessian.
+    let derivatives = |x: &[f64]| -> (DVector<f64>, DVector<f64>) {
         let mut g = DVector::zeros(n);
         let mut hinv = DVector::zeros(n);
         for i in 0..n {
@@ -448,6 +431,17 @@ fn central_path_point(
             }
             hinv[i] = 1.0 / h;
         }
+        (g, hinv)
+    };
+    let merit = |x: &[f64], nu: &DVector<f64>| -> f64 {
+        let r = &am * DVector::from_column_slice(x) - &bv;
+        let d = derivatives(x).0 + am.transpose() * nu;
+        (d.norm_squared() + r.norm_squared()).sqrt()
+    };
+    for it in 0..100u32 {
+        let xv = DVector::from_column_slice(&x);
+        let r = &am * &xv - &bv;
+        let (g, hinv) = derivatives(&x);
         let ah = DMatrix::from_fn(nf, n, |rr, c| am[(rr, c)] * hinv[c]);
         let schur = &ah * am.transpose();
         let rhs = &r - &ah * &g;

@@ -38,6 +38,22 @@ pub struct Trial {
     pub precision: usize,
 }
 
+impl Trial {
+    /// The trial's coordinates with speeds and accelerations over [t0, t1], filtered as
+    /// the trial asks.
+    pub fn motion(&self, acceleration: AccelerationMethod) -> Result<Motion> {
+        Motion::from_table(
+            &self.model,
+            &self.coordinates,
+            MotionSettings {
+                lowpass_hz: self.lowpass_hz,
+                acceleration,
+                window: Some((self.t0, self.t1)),
+            },
+        )
+    }
+}
+
 /// The files a trial is made of, as paths.
 #[derive(Clone, Debug, Default)]
 pub struct TrialFiles {
@@ -234,15 +250,7 @@ pub fn muscle_analysis(
     step_interval: usize,
 ) -> Result<Vec<(String, Table)>> {
     let model = &trial.model;
-    let motion = Motion::from_table(
-        model,
-        &trial.coordinates,
-        MotionSettings {
-            lowpass_hz: trial.lowpass_hz,
-            acceleration: AccelerationMethod::SplineOfSpeeds,
-            window: Some((trial.t0, trial.t1)),
-        },
-    )?;
+    let motion = trial.motion(AccelerationMethod::SplineOfSpeeds)?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let midx: Vec<usize> = if muscles.is_empty() {
         (0..model.muscles.len()).collect()
@@ -362,15 +370,7 @@ pub fn muscle_analysis(
 /// `<coordinate>_moment` or `_force`).
 pub fn inverse_dynamics(trial: &Trial) -> Result<Table> {
     let model = &trial.model;
-    let motion = Motion::from_table(
-        model,
-        &trial.coordinates,
-        MotionSettings {
-            lowpass_hz: trial.lowpass_hz,
-            acceleration: AccelerationMethod::SecondDerivative,
-            window: Some((trial.t0, trial.t1)),
-        },
-    )?;
+    let motion = trial.motion(AccelerationMethod::SecondDerivative)?;
     let rows = motion.rows_in(trial.t0, trial.t1);
     let id = InverseDynamics::new(model);
     let labels: Vec<String> = model
@@ -434,15 +434,7 @@ pub fn static_optimization(
 ) -> Result<SoRun> {
     let model = &trial.model;
     let so = StaticOptimization::new(model, settings.clone())?;
-    let motion = Motion::from_table(
-        model,
-        &trial.coordinates,
-        MotionSettings {
-            lowpass_hz: trial.lowpass_hz,
-            acceleration: AccelerationMethod::SplineOfSpeeds,
-            window: Some((trial.t0, trial.t1)),
-        },
-    )?;
+    let motion = trial.motion(AccelerationMethod::SplineOfSpeeds)?;
     let rows = recorded_rows(&motion, trial.t0, trial.t1, step_interval);
     let frames: Vec<(SoFrame, Vec<f64>)> = rows
         .par_iter()
