@@ -257,3 +257,74 @@ fn gait2354_inverse_dynamics_matches_opensim() {
     let (col, mx, t) = c.worst_max();
     println!("Gait2354 ID: worst |difference| {mx:.2e} ({col} at {t:.3} s)");
 }
+
+/// OpenSim's `testArm26`: static optimisation of arm26 (and of its OpenSim 2.3 twin with
+/// control bounds) against the standard of each muscle type, with the tolerances of that
+/// test. The Millard standards were made by reading each `Thelen2003Muscle` as a
+/// `Millard2012EquilibriumMuscle` (OpenSim's `renameType`); the test does the same to a copy.
+fn arm26_case(bounds: bool, millard: bool) {
+    let Some(d) = refdata() else { return };
+    let src = d.join("opensim-core/so_arm26");
+    let dir = tempfile::tempdir().unwrap();
+    for f in std::fs::read_dir(&src).unwrap() {
+        let p = f.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let text = if millard && p.extension().is_some_and(|e| e == "osim") {
+            text.replace("Thelen2003Muscle", "Millard2012EquilibriumMuscle")
+        } else {
+            text
+        };
+        std::fs::write(dir.path().join(p.file_name().unwrap()), text).unwrap();
+    }
+    let b = if bounds { "_bounds" } else { "" };
+    let setup = read_analyze_setup(
+        &dir.path()
+            .join(format!("arm26{b}_Setup_StaticOptimization.xml")),
+    )
+    .unwrap();
+    let trial = TrialFiles::from_analyze(&setup).load().unwrap();
+    let settings = SoSettings {
+        central_path_weight: Some(OPENSIM_CENTRAL_PATH_PER_CRITERION * 1e-4),
+        ..Default::default()
+    };
+    let run = tools::static_optimization(&trial, &settings, 1).unwrap();
+    assert!(run.failures().is_empty(), "{:?}", run.failures());
+    let kind = if millard {
+        "Millard2012EquilibriumMuscle"
+    } else {
+        "Thelen2003Muscle"
+    };
+    let std = |k: &str| read(&src.join(format!("std_{kind}_arm26{b}_StaticOptimization_{k}.sto")));
+    let a = compare(&run.activation, &std("activation"), |_| false);
+    let f = compare(&run.force, &std("force"), |_| false);
+    assert!(a.missing.is_empty() && f.missing.is_empty());
+    let (ac, ar) = a.worst_rms();
+    let (fc, fr) = f.worst_rms();
+    println!("arm26{b} {kind}: activation RMS {ar:.4} ({ac}), force RMS {fr:.2} N ({fc})");
+    // The tolerances of OpenSim's testArm26 for each muscle type.
+    let (ta, tf) = if millard { (0.04, 5.0) } else { (0.025, 4.0) };
+    assert!(
+        ar <= ta && fr <= tf,
+        "activation {ar} ({ac}), force {fr} ({fc})"
+    );
+}
+
+#[test]
+fn arm26_thelen_matches_opensim() {
+    arm26_case(false, false);
+}
+
+#[test]
+fn arm26_bounds_thelen_matches_opensim() {
+    arm26_case(true, false);
+}
+
+#[test]
+fn arm26_millard_matches_opensim() {
+    arm26_case(false, true);
+}
+
+#[test]
+fn arm26_bounds_millard_matches_opensim() {
+    arm26_case(true, true);
+}

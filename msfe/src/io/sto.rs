@@ -1,7 +1,8 @@
 //! OpenSim Storage files (`.sto`, `.mot`): a version-1 header ending in `endheader`, a
 //! line of column labels whose first is `time`, then rows of numbers. `inDegrees=yes` marks
 //! rotational columns in degrees; readers keep the flag and the caller converts, since only
-//! the model knows which columns are rotations.
+//! the model knows which columns are rotations. A `.mot` file without a `version=` line is a
+//! SIMM motion file and in degrees unless it says otherwise, as OpenSim reads it.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -120,13 +121,17 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
         .iter()
         .position(|l| l.trim().eq_ignore_ascii_case("endheader"))
         .ok_or_else(|| perr(1, "no 'endheader' line: not an OpenSim storage file".into()))?;
-    let mut in_degrees = false;
+    let mut in_degrees = None;
+    let mut versioned = false;
     let mut description = Vec::new();
     for l in &lines[1..end] {
         let t = l.trim();
         if let Some((k, v)) = t.split_once('=') {
             if k.trim().eq_ignore_ascii_case("inDegrees") {
-                in_degrees = v.trim().eq_ignore_ascii_case("yes");
+                let v = v.trim().to_ascii_lowercase();
+                in_degrees = Some(v == "yes" || v == "y");
+            } else if k.trim().eq_ignore_ascii_case("version") {
+                versioned = true;
             }
         } else if !t.is_empty() {
             description.push(t.to_string());
@@ -160,7 +165,12 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
     let labels: Vec<String> = all[1..].to_vec();
     let mut table = Table::new(lines[0].trim(), labels);
     table.path = path.to_path_buf();
-    table.in_degrees = in_degrees;
+    // Unversioned `.mot` files come from SIMM, whose rotations are in degrees (OpenSim's rule).
+    let simm_motion = !versioned
+        && path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mot"));
+    table.in_degrees = in_degrees.unwrap_or(simm_motion);
     table.description = description.join("\n");
     let ncol = all.len();
     let mut row = vec![0.0; ncol - 1];
@@ -301,6 +311,15 @@ mod tests {
         let short = SAMPLE.replace("\t-4.0", "");
         assert!(parse_sto(Path::new("x.mot"), &short).is_err());
         assert!(parse_sto(Path::new("x.mot"), "no header\n1 2\n").is_err());
+    }
+
+    #[test]
+    fn unversioned_motion_files_are_in_degrees() {
+        let simm = "motion\nnRows=1\nendheader\ntime a\n0 90\n";
+        assert!(parse_sto(Path::new("x.mot"), simm).unwrap().in_degrees);
+        assert!(!parse_sto(Path::new("x.sto"), simm).unwrap().in_degrees);
+        let said = simm.replace("nRows=1", "inDegrees=no");
+        assert!(!parse_sto(Path::new("x.mot"), &said).unwrap().in_degrees);
     }
 
     #[test]

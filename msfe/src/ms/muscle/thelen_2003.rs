@@ -53,7 +53,8 @@
 //! * f_PE is zero for l̃ ≤ 1 (the paper's formula would be negative there).
 //! * Pennation uses the fixed-width model with the minimum fibre length h / sin α_max.
 //! * OpenSim 4.6 refuses `minimum_activation` < 0.01. This crate accepts such values and
-//!   uses 0.01 (and raises `min_control` to the minimum activation if it is lower),
+//!   uses 0.01 (and raises `min_control` to the file's minimum activation if it is lower;
+//!   the control bound of a pre-4.6 file with a minimum activation below 0.01 is kept),
 //!   reporting both through [`Thelen2003::adjustments`]. At full activation (static
 //!   optimisation) this changes nothing.
 //!
@@ -286,7 +287,10 @@ impl Thelen2003 {
                 reason: "OpenSim 4.6 requires minimum_activation >= 0.01; clamped",
             });
         }
-        let min_control = p.min_control.max(minimum_activation);
+        // Raised to the file's own minimum activation only: a file whose minimum activation
+        // is below 0.01 predates OpenSim 4.6, where the control bound was independent of it
+        // (OpenSim's arm26 standards were made so, with min_control 1e-5).
+        let min_control = p.min_control.max(p.minimum_activation);
         if min_control != p.min_control {
             adjustments.push(ParameterAdjustment {
                 parameter: "min_control",
@@ -657,8 +661,16 @@ mod tests {
         let m = Thelen2003::new("m", &p).unwrap();
         assert_eq!(m.minimum_activation_clamping(), Some((0.0, 0.01)));
         assert!((m.minimum_activation() - 0.01).abs() < 1e-15);
-        assert!((m.min_control() - 0.01).abs() < 1e-15);
-        assert_eq!(m.adjustments().len(), 2);
+        // The control bound keeps the file's value when only the activation was clamped.
+        assert!(m.min_control().abs() < 1e-15);
+        assert_eq!(m.adjustments().len(), 1);
+        let q = Thelen2003Params {
+            minimum_activation: 0.02,
+            min_control: 0.0,
+            ..gait2354()
+        };
+        let r = Thelen2003::new("m", &q).unwrap();
+        assert!((r.min_control() - 0.02).abs() < 1e-15);
         let d = Thelen2003::new("m", &gait2354()).unwrap();
         assert_eq!(d.minimum_activation_clamping(), None);
     }
