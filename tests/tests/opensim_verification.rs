@@ -328,3 +328,21 @@ fn arm26_millard_matches_opensim() {
 fn arm26_bounds_millard_matches_opensim() {
     arm26_case(true, true);
 }
+
+#[test]
+fn reads_the_shipped_marker_files() {
+    let Some(d) = refdata() else { return };
+    let t = msfe::io::trc::read_trc(&d.join("opensim-models/Gait2354_Simbody/subject01_walk1.trc"))
+        .unwrap();
+    // The header says 151 frames of 41 markers at 60 Hz, in mm.
+    assert_eq!((t.time.len(), t.markers.len()), (151, 41));
+    assert!((t.data_rate_hz - 60.0).abs() < 1e-12 && t.file_units == "mm");
+    // R.ASIS in the first frame: 617.24762 mm forward.
+    let asis = t.marker_index("R.ASIS").unwrap();
+    assert!((t.positions[0][asis].unwrap().x - 0.61724762).abs() < 1e-9);
+    let j = msfe::io::trc::read_trc(
+        &d.join("opensim-jam-clnsmith/models/lenhart2015/motion_data/overground_17.trc"),
+    )
+    .unwrap();
+    assert_eq!((j.time.len(), j.markers.len()), (515, 40));
+}

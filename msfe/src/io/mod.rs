@@ -5,4 +5,5 @@ pub mod external_loads;
 pub mod osim;
 pub mod setup;
 pub mod sto;
+pub mod trc;
 pub mod xml;
