@@ -1065,3 +1065,152 @@ impl<'f, 'a> Reader<'f, 'a> {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ms::kinematics::Kinematics;
+
+    /// A 4.x model with one joint `kind` from ground to a body, parent frame offset by
+    /// (0.1, 0.2, 0.3), with the given coordinates.
+    fn one_joint(kind: &str, coords: &[&str], extra: &str) -> String {
+        let c: String = coords
+            .iter()
+            .map(|n| {
+                format!("<Coordinate name=\"{n}\"><default_value>0</default_value></Coordinate>")
+            })
+            .collect();
+        format!(
+            r#"<OpenSimDocument Version="40000"><Model name="m"><Ground name="ground"/>
+            <BodySet><objects><Body name="b"><mass>1</mass><mass_center>0 0 0</mass_center>
+            <inertia>1 1 1 0 0 0</inertia></Body></objects></BodySet>
+            <JointSet><objects><{kind} name="j"><socket_parent_frame>g_off</socket_parent_frame>
+            <socket_child_frame>/bodyset/b</socket_child_frame><coordinates>{c}</coordinates>
+            <frames><PhysicalOffsetFrame name="g_off"><socket_parent>/ground</socket_parent>
+            <translation>0.1 0.2 0.3</translation><orientation>0 0 0</orientation></PhysicalOffsetFrame></frames>
+            {extra}</{kind}></objects></JointSet></Model></OpenSimDocument>"#
+        )
+    }
+
+    fn pose(model: &Model, q: &[f64]) -> crate::ms::kinematics::Frame {
+        let mut poses = Vec::new();
+        Kinematics::new(model).body_poses(model, q, &mut poses);
+        poses[1]
+    }
+
+    fn rot(axis: Vector3<f64>, a: f64) -> Matrix3<f64> {
+        *Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), a).matrix()
+    }
+
+    const OFFSET: Vector3<f64> = Vector3::new(0.1, 0.2, 0.3);
+
+    // Poses are compositions of a few rotations: exact to round-off (1e-12).
+    #[test]
+    fn pin_joint_rotates_about_z() {
+        let m = parse_osim(Path::new("t.osim"), &one_joint("PinJoint", &["q"], "")).unwrap();
+        let f = pose(&m, &[0.7]);
+        assert!((f.r - rot(Vector3::z(), 0.7)).norm() < 1e-12 && (f.p - OFFSET).norm() < 1e-12);
+        assert_eq!(m.coordinates[0].motion_type, MotionType::Rotational);
+    }
+
+    #[test]
+    fn slider_joint_translates_along_x() {
+        let m = parse_osim(Path::new("t.osim"), &one_joint("SliderJoint", &["d"], "")).unwrap();
+        let f = pose(&m, &[0.05]);
+        assert!((f.p - OFFSET - Vector3::new(0.05, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(m.coordinates[0].motion_type, MotionType::Translational);
+    }
+
+    #[test]
+    fn universal_gimbal_free_and_planar_joints() {
+        let (a, b, c) = (0.3, -0.4, 0.5);
+        let m = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("UniversalJoint", &["a", "b"], ""),
+        )
+        .unwrap();
+        let f = pose(&m, &[a, b]);
+        assert!((f.r - rot(Vector3::x(), a) * rot(Vector3::y(), b)).norm() < 1e-12);
+        let m = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("GimbalJoint", &["a", "b", "c"], ""),
+        )
+        .unwrap();
+        let f = pose(&m, &[a, b, c]);
+        let r = rot(Vector3::x(), a) * rot(Vector3::y(), b) * rot(Vector3::z(), c);
+        assert!((f.r - r).norm() < 1e-12);
+        let m = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("FreeJoint", &["a", "b", "c", "x", "y", "z"], ""),
+        )
+        .unwrap();
+        let f = pose(&m, &[a, b, c, 1.0, 2.0, 3.0]);
+        assert!(
+            (f.r - r).norm() < 1e-12 && (f.p - OFFSET - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-12
+        );
+        let m = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("PlanarJoint", &["rz", "tx", "ty"], ""),
+        )
+        .unwrap();
+        let f = pose(&m, &[a, 1.0, 2.0]);
+        assert!(
+            (f.r - rot(Vector3::z(), a)).norm() < 1e-12
+                && (f.p - OFFSET - Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-12
+        );
+    }
+
+    #[test]
+    fn weld_joint_holds_the_offset() {
+        let m = parse_osim(Path::new("t.osim"), &one_joint("WeldJoint", &[], "")).unwrap();
+        assert_eq!(m.nq(), 0);
+        let f = pose(&m, &[]);
+        assert!((f.r - Matrix3::identity()).norm() < 1e-15 && (f.p - OFFSET).norm() < 1e-15);
+    }
+
+    #[test]
+    fn custom_joint_with_a_spline_translation() {
+        // Knee-like: rotation about z by q, translation along x by a spline of q.
+        let st = r#"<SpatialTransform>
+            <TransformAxis name="rotation1"><coordinates>q</coordinates><axis>0 0 1</axis>
+              <LinearFunction name="function"><coefficients>1 0</coefficients></LinearFunction></TransformAxis>
+            <TransformAxis name="rotation2"><axis>1 0 0</axis></TransformAxis>
+            <TransformAxis name="rotation3"><axis>0 1 0</axis></TransformAxis>
+            <TransformAxis name="translation1"><coordinates>q</coordinates><axis>1 0 0</axis>
+              <SimmSpline name="function"><x>-1 0 1 2</x><y>0 0.01 0.04 0.09</y></SimmSpline></TransformAxis>
+            <TransformAxis name="translation2"><axis>0 1 0</axis></TransformAxis>
+            <TransformAxis name="translation3"><axis>0 0 1</axis></TransformAxis></SpatialTransform>"#;
+        let m = parse_osim(Path::new("t.osim"), &one_joint("CustomJoint", &["q"], st)).unwrap();
+        // The spline samples 0.01 (q + 1)²; through four points of a quadratic it is exact.
+        let q = 0.5;
+        let f = pose(&m, &[q]);
+        let x = 0.01 * (q + 1.0) * (q + 1.0);
+        assert!(
+            (f.p - OFFSET - Vector3::new(x, 0.0, 0.0)).norm() < 1e-12,
+            "{}",
+            f.p
+        );
+        assert!((f.r - rot(Vector3::z(), q)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn joint_with_too_few_coordinates_is_refused() {
+        let e = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("UniversalJoint", &["a"], ""),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("t.osim") && e.contains("needs 2 coordinates"),
+            "{e}"
+        );
+        let e = parse_osim(
+            Path::new("t.osim"),
+            &one_joint("EllipsoidJoint", &["a"], ""),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("EllipsoidJoint"), "{e}");
+    }
+}

@@ -29,8 +29,6 @@ pub struct PathEvaluator<'m> {
     poses: Vec<Frame>,
     scratch: Vec<Vector3<f64>>,
     q: Vec<f64>,
-    /// For each coordinate, whether any muscle path can depend on it.
-    relevant: Vec<bool>,
 }
 
 impl<'m> PathEvaluator<'m> {
@@ -41,7 +39,6 @@ impl<'m> PathEvaluator<'m> {
             poses: Vec::new(),
             scratch: Vec::new(),
             q: vec![0.0; model.nq()],
-            relevant: vec![true; model.nq()],
         }
     }
 
@@ -60,10 +57,6 @@ impl<'m> PathEvaluator<'m> {
         let mut lp = vec![0.0; nm];
         let mut lm = vec![0.0; nm];
         for (k, c) in coords.iter().enumerate() {
-            if !self.relevant[c.index()] {
-                out[k].iter_mut().for_each(|v| *v = 0.0);
-                continue;
-            }
             let h = MOMENT_ARM_STEP;
             self.q.copy_from_slice(q);
             self.q[c.index()] = q[c.index()] + h;
@@ -81,5 +74,81 @@ impl<'m> PathEvaluator<'m> {
                 out[k][m] = -(lp[m] - lm[m]) / (2.0 * h);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::osim::parse_osim;
+    use std::path::Path;
+
+    /// A pin joint at the origin and one muscle from (a, 0, 0) on ground to (0, -b, 0) on
+    /// the rotating body, plus a conditional point active only for q ≥ 1.
+    fn hinge(conditional: bool) -> Model {
+        let cond = if conditional {
+            r#"<ConditionalPathPoint name="c"><socket_parent_frame>/bodyset/b</socket_parent_frame>
+               <location>0.05 -0.05 0</location><socket_coordinate>/jointset/j/q</socket_coordinate>
+               <range>1 3</range></ConditionalPathPoint>"#
+        } else {
+            ""
+        };
+        let text = format!(
+            r#"<OpenSimDocument Version="40000"><Model name="m"><Ground name="ground"/>
+            <BodySet><objects><Body name="b"><mass>1</mass><inertia>1 1 1 0 0 0</inertia></Body></objects></BodySet>
+            <JointSet><objects><PinJoint name="j"><socket_parent_frame>/ground</socket_parent_frame>
+            <socket_child_frame>/bodyset/b</socket_child_frame><coordinates><Coordinate name="q"/></coordinates>
+            </PinJoint></objects></JointSet><ForceSet><objects>
+            <Millard2012EquilibriumMuscle name="m"><max_isometric_force>100</max_isometric_force>
+            <optimal_fiber_length>0.1</optimal_fiber_length><tendon_slack_length>0.1</tendon_slack_length>
+            <GeometryPath><PathPointSet><objects>
+            <PathPoint name="o"><socket_parent_frame>/ground</socket_parent_frame><location>0.3 0 0</location></PathPoint>
+            {cond}
+            <PathPoint name="i"><socket_parent_frame>/bodyset/b</socket_parent_frame><location>0 -0.2 0</location></PathPoint>
+            </objects></PathPointSet></GeometryPath></Millard2012EquilibriumMuscle></objects></ForceSet></Model></OpenSimDocument>"#
+        );
+        parse_osim(Path::new("hinge.osim"), &text).unwrap()
+    }
+
+    #[test]
+    fn moment_arm_of_a_two_point_path_is_the_closed_form() {
+        // The insertion sits at b(sin q, −cos q): L² = a² + b² − 2ab sin q, so
+        // r = −dL/dq = ab cos q / L.
+        let m = hinge(false);
+        let mut pe = PathEvaluator::new(&m);
+        let (a, b) = (0.3, 0.2);
+        for &q in &[-0.8, 0.0, 0.4, 1.2] {
+            let mut l = [0.0];
+            pe.lengths(&[q], &mut l);
+            let len = (a * a + b * b - 2.0 * a * b * f64::sin(q)).sqrt();
+            assert!((l[0] - len).abs() < 1e-14);
+            let mut r = vec![vec![0.0]];
+            pe.moment_arms(&[q], &[CoordId(0)], &mut r);
+            // Central differences with h = 1e-6: O(h²) truncation, O(ε/h) round-off: < 1e-9 m.
+            assert!(
+                (r[0][0] - a * b * f64::cos(q) / len).abs() < 1e-9,
+                "{q}: {}",
+                r[0][0]
+            );
+        }
+    }
+
+    #[test]
+    fn conditional_point_enters_inside_its_range() {
+        let m = hinge(true);
+        let mut pe = PathEvaluator::new(&m);
+        let mut l = [0.0];
+        pe.lengths(&[0.5], &mut l);
+        let straight = (0.09f64 + 0.04 - 2.0 * 0.06 * f64::sin(0.5)).sqrt();
+        assert!((l[0] - straight).abs() < 1e-14);
+        // At q = 1.5 the point (0.05, −0.05) on the body is part of the path.
+        let q = 1.5f64;
+        pe.lengths(&[q], &mut l);
+        let rotp = |x: f64, y: f64| {
+            nalgebra::Vector3::new(x * q.cos() - y * q.sin(), x * q.sin() + y * q.cos(), 0.0)
+        };
+        let o = nalgebra::Vector3::new(0.3, 0.0, 0.0);
+        let (c, i) = (rotp(0.05, -0.05), rotp(0.0, -0.2));
+        assert!((l[0] - ((c - o).norm() + (i - c).norm())).abs() < 1e-14);
     }
 }

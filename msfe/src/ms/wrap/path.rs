@@ -517,3 +517,79 @@ mod tests {
         assert_eq!(active_range((5, -1), &active), None);
     }
 }
+
+#[cfg(test)]
+mod scratch {
+    use super::super::{Quadrant, WrapGeometry};
+    use super::*;
+    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
+    #[test]
+    fn scratch_gasmed() {
+        let pts = [
+            V3::new(-0.048276, 0.48271, -0.056459999999999996),
+            V3::new(
+                -0.11064646000000002,
+                0.0461348000000001,
+                -0.07861473999999999,
+            ),
+        ];
+        let rot0 = Matrix3::new(
+            0.09250751556083453,
+            0.9953190960033036,
+            -0.027968852245463464,
+            0.9810600237758774,
+            -0.0863092788072948,
+            0.17341262393677936,
+            0.17018692462594234,
+            -0.043481093856195155,
+            -0.9844520329418961,
+        );
+        let tr0 = V3::new(-0.06367646, 0.38308480000000006, -0.07269474);
+        let rot1 = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let tr1 = V3::new(-0.051276, 0.45151, -0.07726);
+        let iso = |r: Matrix3<f64>, t: V3| {
+            Isometry3::from_parts(
+                Translation3::from(t),
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
+            )
+        };
+        let a = WrapObject {
+            name: "shank".into(),
+            geometry: WrapGeometry::Cylinder {
+                radius: 0.055,
+                length: 0.1,
+            },
+            quadrant: Quadrant::NegY,
+            active: true,
+        };
+        let b = WrapObject {
+            name: "cond".into(),
+            geometry: WrapGeometry::Cylinder {
+                radius: 0.025,
+                length: 0.1,
+            },
+            quadrant: Quadrant::All,
+            active: true,
+        };
+        let wraps = [
+            PlacedWrap {
+                object: &a,
+                method: WrapMethod::Hybrid,
+                pose: iso(rot0, tr0),
+                range: (-1, -1),
+            },
+            PlacedWrap {
+                object: &b,
+                method: WrapMethod::Hybrid,
+                pose: iso(rot1, tr1),
+                range: (-1, -1),
+            },
+        ];
+        let p = wrap_path(&pts, &wraps);
+        eprintln!("len {:.11} (osim 0.45671272362)", p.length);
+        for q in &p.points {
+            eprintln!("{:?}", q);
+        }
+        eprintln!("{:?}", p.surfaces);
+    }
+}
