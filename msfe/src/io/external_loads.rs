@@ -9,6 +9,9 @@ use super::xml::{self, child, elements, XmlFile};
 use crate::ms::function::{CubicSpline, SplineEnds};
 use crate::{MsfeError, Result};
 
+/// Samples beyond the analysed window over which the load interpolants are still fitted.
+pub const SPLINE_MARGIN: usize = 30;
+
 /// One external force as the file describes it.
 #[derive(Clone, Debug)]
 pub struct ExternalForceSpec {
@@ -66,8 +69,12 @@ pub struct ExternalForceSample {
 }
 
 impl ExternalLoads {
-    /// Reads an ExternalLoads file and the data file it names (relative to the file).
-    pub fn read(path: &Path) -> Result<ExternalLoads> {
+    /// Reads an ExternalLoads file and the data file it names (relative to the file). With a
+    /// `window` [t0, t1], the interpolants are fitted over that window and
+    /// [`SPLINE_MARGIN`] samples either side only: a sample's influence on a natural cubic
+    /// interpolant decays by 2 − √3 ≈ 0.27 per knot, so the values in the window are those of
+    /// a fit to the whole file to 1e-17.
+    pub fn read(path: &Path, window: Option<(f64, f64)>) -> Result<ExternalLoads> {
         let text = xml::read_to_string(path)?;
         let doc = xml::parse(path, &text)?;
         let f = XmlFile::new(path, &doc);
@@ -115,6 +122,14 @@ impl ExternalLoads {
                 });
             }
         }
+        let (lo, hi) = match window {
+            Some((t0, t1)) => (
+                data.time.partition_point(|&t| t < t0).saturating_sub(SPLINE_MARGIN),
+                (data.time.partition_point(|&t| t <= t1) + SPLINE_MARGIN).min(data.nrows()),
+            ),
+            None => (0, data.nrows()),
+        };
+        let time = &data.time[lo..hi];
         let mut curves = Vec::new();
         for spec in &forces {
             let mut c: [Option<[Curve; 3]>; 3] = [None, None, None];
@@ -132,7 +147,7 @@ impl ExternalLoads {
                         .map(|ax| {
                             let name = format!("{prefix}{ax}");
                             data.column(&name)
-                                .map(|col| Curve::new(&data.time, col))
+                                .map(|col| Curve::new(time, &col[lo..hi]))
                                 .map_err(|_| MsfeError::NotFound {
                                     path: data.path.clone(),
                                     what: "column",
@@ -145,13 +160,10 @@ impl ExternalLoads {
                                 })
                         })
                         .collect();
-                    let v = cols?;
-                    let mut it = v.into_iter();
-                    c[k] = Some([
-                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
-                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
-                        it.next().unwrap_or(Curve::Linear(vec![0.0], vec![0.0])),
-                    ]);
+                    let [x, y, z]: [Curve; 3] = cols?.try_into().map_err(|_| {
+                        MsfeError::Invalid("three components per external load".into())
+                    })?;
+                    c[k] = Some([x, y, z]);
                 }
             }
             curves.push(c);

@@ -180,13 +180,13 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
         }
         let mut n = 0;
         let mut t = 0.0;
-        for (c, w) in l.split_whitespace().enumerate() {
+        for (c, w) in l.split_ascii_whitespace().enumerate() {
             if c >= ncol {
                 return Err(perr(
                     k + 1,
                     format!(
                         "{} values, but {} column labels",
-                        l.split_whitespace().count(),
+                        l.split_ascii_whitespace().count(),
                         ncol
                     ),
                 ));

@@ -90,87 +90,64 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Tab 
     ders
 }
 
-/// Solves a banded system by Gaussian elimination with partial pivoting. `rows[i]` holds
-/// (first column, values); returns `None` if singular.
-fn solve_banded(
-    n: usize,
-    rows: Vec<(usize, Vec<f64>)>,
-    mut rhs: Vec<f64>,
-    bw: usize,
-) -> Option<Vec<f64>> {
-    // Dense storage of each row over columns [start, start + width).
-    let width = 3 * bw + 1;
-    let mut a: Vec<Vec<f64>> = Vec::with_capacity(n);
-    let mut start: Vec<usize> = Vec::with_capacity(n);
-    for (i, (c0, vals)) in rows.into_iter().enumerate() {
-        let s = i.saturating_sub(2 * bw).min(c0);
-        let mut r = vec![0.0; width + (c0 - s)];
+/// Solves a banded system by Gaussian elimination with partial pivoting, in LAPACK's band
+/// storage (`dgbsv`): with kl sub- and ku super-diagonals, A(i, j) sits at
+/// `ab[j * ld + kl + ku + i − j]`, and pivoting fills up to kl + ku super-diagonals.
+/// `rows[i]` holds (first column, values); returns `None` if singular.
+fn solve_banded(n: usize, rows: Vec<(usize, Vec<f64>)>, mut rhs: Vec<f64>) -> Option<Vec<f64>> {
+    let kl = rows.iter().enumerate().map(|(i, (c, _))| i.saturating_sub(*c)).max().unwrap_or(0);
+    let ku = rows
+        .iter()
+        .enumerate()
+        .map(|(i, (c, v))| (c + v.len()).saturating_sub(i + 1))
+        .max()
+        .unwrap_or(0);
+    let ld = 2 * kl + ku + 1;
+    let mut ab = vec![0.0; ld * n];
+    let idx = |i: usize, j: usize| j * ld + kl + ku + i - j;
+    for (i, (c0, vals)) in rows.iter().enumerate() {
         for (k, v) in vals.iter().enumerate() {
-            r[c0 - s + k] = *v;
+            ab[idx(i, c0 + k)] = *v;
         }
-        a.push(r);
-        start.push(s);
     }
-    let get = |a: &Vec<Vec<f64>>, start: &Vec<usize>, i: usize, j: usize| -> f64 {
-        if j < start[i] || j - start[i] >= a[i].len() {
-            0.0
-        } else {
-            a[i][j - start[i]]
-        }
-    };
     for k in 0..n {
-        // Pivot among rows k..k+2bw.
-        let last = (k + 2 * bw + 1).min(n);
-        let (mut piv, mut best) = (k, get(&a, &start, k, k).abs());
-        for i in k + 1..last {
-            let v = get(&a, &start, i, k).abs();
-            if v > best {
+        let last = (k + kl).min(n - 1);
+        let mut piv = k;
+        for i in k + 1..=last {
+            if ab[idx(i, k)].abs() > ab[idx(piv, k)].abs() {
                 piv = i;
-                best = v;
             }
         }
-        if best < 1e-300 {
+        if ab[idx(piv, k)].abs() < 1e-300 {
             return None;
         }
+        let jend = (k + kl + ku).min(n - 1);
         if piv != k {
-            a.swap(piv, k);
-            start.swap(piv, k);
-            rhs.swap(piv, k);
+            for j in k..=jend {
+                ab.swap(idx(k, j), idx(piv, j));
+            }
+            rhs.swap(k, piv);
         }
-        // Normalise row k to cover columns from its start to k + width.
-        let end = (k + width).min(n);
-        let s = start[k];
-        if a[k].len() < end - s {
-            a[k].resize(end - s, 0.0);
-        }
-        let pivot = get(&a, &start, k, k);
-        for i in k + 1..last {
-            let f = get(&a, &start, i, k) / pivot;
+        let pivot = ab[idx(k, k)];
+        for i in k + 1..=last {
+            let f = ab[idx(i, k)] / pivot;
             if f == 0.0 {
                 continue;
             }
-            let si = start[i];
-            let need = end - si;
-            if a[i].len() < need {
-                a[i].resize(need, 0.0);
-            }
-            for j in k..end {
-                let v = get(&a, &start, k, j);
-                if v != 0.0 {
-                    a[i][j - si] -= f * v;
-                }
+            for j in k..=jend {
+                ab[idx(i, j)] -= f * ab[idx(k, j)];
             }
             rhs[i] -= f * rhs[k];
         }
     }
     let mut x = vec![0.0; n];
     for k in (0..n).rev() {
+        let jend = (k + kl + ku).min(n - 1);
         let mut s = rhs[k];
-        let end = (k + width).min(n);
-        for (j, xj) in x.iter().enumerate().take(end).skip(k + 1) {
-            s -= get(&a, &start, k, j) * xj;
+        for (j, xj) in x.iter().enumerate().take(jend + 1).skip(k + 1) {
+            s -= ab[idx(k, j)] * xj;
         }
-        x[k] = s / get(&a, &start, k, k);
+        x[k] = s / ab[idx(k, k)];
     }
     Some(x)
 }
@@ -230,7 +207,7 @@ impl NaturalSpline {
             rhs.push(0.0);
         }
         debug_assert_eq!(rows.len(), nb);
-        let coef = solve_banded(nb, rows, rhs, p + 1)?;
+        let coef = solve_banded(nb, rows, rhs)?;
         Some(NaturalSpline {
             degree: p,
             knots,
@@ -251,7 +228,9 @@ impl NaturalSpline {
         } else {
             (self.knots.partition_point(|&v| v <= tc) - 1).clamp(p, nb - 1)
         };
-        let nmax = nd.max(p);
+        // Inside the data only the requested derivatives are needed; outside, all of them for
+        // the Taylor continuation.
+        let nmax = if t == tc { nd } else { nd.max(p) };
         let d = basis_derivs(&self.knots, span, tc, p, nmax.min(p));
         let mut at = vec![0.0; nmax + 1];
         for (k, row) in d.iter().enumerate().take(nmax.min(p) + 1) {

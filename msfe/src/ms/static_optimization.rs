@@ -354,10 +354,11 @@ impl<'m> StaticOptimization<'m> {
         let b: Vec<f64> = self.free.iter().map(|c| tau[c.index()]).collect();
         let (x, status, iterations) = match self.settings.central_path_weight {
             Some(mu) if (self.settings.activation_exponent - 2.0).abs() < 1e-12 => {
-                let (x0, st0, it0) = solve_qp(&a, &b, &lb, &ub, nf, n, &self.settings);
-                match central_path_point(&a, &b, &lb, &ub, nf, n, mu, &x0) {
-                    Some((x, it)) => (x, FrameStatus::Solved, it0 + it),
-                    None => (x0, st0, it0),
+                // Newton from the origin pulled inside the bounds; the exact solve is the
+                // fallback should it not converge.
+                match central_path_point(&a, &b, &lb, &ub, nf, n, mu) {
+                    Some((x, it)) => (x, FrameStatus::Solved, it),
+                    None => solve_qp(&a, &b, &lb, &ub, nf, n, &self.settings),
                 }
             }
             _ => solve_qp(&a, &b, &lb, &ub, nf, n, &self.settings),
@@ -391,14 +392,13 @@ fn central_path_point(
     nf: usize,
     n: usize,
     mu: f64,
-    x0: &[f64],
 ) -> Option<(Vec<f64>, u32)> {
     use nalgebra::{DMatrix, DVector};
     let fin = |v: f64| v.is_finite() && v.abs() < 1e299;
     let mut x: Vec<f64> = (0..n)
         .map(|i| {
             let (l, u) = (lb[i], ub[i]);
-            let mut v = x0[i];
+            let mut v = 0.0f64;
             if fin(l) && fin(u) {
                 let m = 1e-3 * (u - l);
                 v = v.clamp(l + m, u - m);

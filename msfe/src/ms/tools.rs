@@ -104,11 +104,19 @@ impl TrialFiles {
 
     /// Reads the files.
     pub fn load(&self) -> Result<Trial> {
-        let mut model = read_osim(&self.model)?;
-        for (k, f) in self.force_set_files.iter().enumerate() {
-            append_force_set_file(&mut model, f, self.replace_force_set && k == 0)?;
-        }
-        let coordinates = read_sto(&self.coordinates)?;
+        // The model and coordinates are read beside the (usually larger) external loads.
+        let window = self.t0.zip(self.t1);
+        let (first, loads) = rayon::join(
+            || -> Result<(Model, Table)> {
+                let mut model = read_osim(&self.model)?;
+                for (k, f) in self.force_set_files.iter().enumerate() {
+                    append_force_set_file(&mut model, f, self.replace_force_set && k == 0)?;
+                }
+                Ok((model, read_sto(&self.coordinates)?))
+            },
+            || self.external_loads.as_ref().map(|p| ExternalLoads::read(p, window)),
+        );
+        let (model, coordinates) = first?;
         let (a, b) = (
             coordinates.time[0],
             coordinates.time[coordinates.nrows() - 1],
@@ -116,9 +124,9 @@ impl TrialFiles {
         let t0 = self.t0.unwrap_or(a);
         let t1 = self.t1.unwrap_or(b);
         coordinates.check_range(t0, t1)?;
-        let external_loads = match &self.external_loads {
-            Some(p) => {
-                let e = ExternalLoads::read(p)?;
+        let external_loads = match loads {
+            Some(e) => {
+                let e = e?;
                 e.data.check_range(t0, t1)?;
                 for f in &e.forces {
                     for body in [
@@ -128,7 +136,7 @@ impl TrialFiles {
                     ] {
                         if model.body_id(body).is_none() {
                             return Err(MsfeError::NotFound {
-                                path: p.clone(),
+                                path: e.path.clone(),
                                 what: "body",
                                 name: body.clone(),
                                 context: format!(
