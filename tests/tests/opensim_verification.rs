@@ -109,10 +109,7 @@ fn rajagopal_wrapped_paths_match_opensim() {
         precision: 10,
         ..Default::default()
     };
-    // 0.6 mm: moment arms of the wrapped paths agree to 0.59 mm (gasmed_r, addmagProx_r
-    // where the wrap contact changes between frames). The four gastrocnemius lengths are
-    // exempt: OpenSim wraps them over the condyle cylinder where kneeplan does not (2.6 and
-    // 6.2 mm offsets); their moment arms are still held to the bound.
+    // 0.5 mm at every frame, wrapped paths included (two cylinders on the gastrocnemii).
     muscle_analysis_case(
         files,
         &[
@@ -123,8 +120,8 @@ fn rajagopal_wrapped_paths_match_opensim() {
         ],
         &r,
         "rajagopal2016_rom_MA",
-        0.6,
-        &["gasmed_r", "gaslat_r", "gasmed_l", "gaslat_l"],
+        0.5,
+        &[],
     );
 }
 

@@ -124,7 +124,9 @@ impl ExternalLoads {
         }
         let (lo, hi) = match window {
             Some((t0, t1)) => (
-                data.time.partition_point(|&t| t < t0).saturating_sub(SPLINE_MARGIN),
+                data.time
+                    .partition_point(|&t| t < t0)
+                    .saturating_sub(SPLINE_MARGIN),
                 (data.time.partition_point(|&t| t <= t1) + SPLINE_MARGIN).min(data.nrows()),
             ),
             None => (0, data.nrows()),

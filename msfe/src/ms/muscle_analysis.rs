@@ -2,22 +2,27 @@
 //! `MuscleAnalysis` reports them.
 //!
 //! The moment arm of muscle m about coordinate qₖ is the generalized force per unit tension
-//! (Sherman, Seth & Delp 2013), which for a path length L(q) is
+//! (Sherman, Seth & Delp 2013):
 //!
 //! ```text
-//! rₖ = −dL/dqₖ,
+//! rₖ = Σᵢ fᵢ · ∂pᵢ/∂qₖ
 //! ```
 //!
-//! the total derivative: coordinates coupled to qₖ by a `CoordinateCouplerConstraint` move
-//! with it. It is computed by central differences of the path length with a step of
-//! 1e-6 (rad or m): truncation O(h²·L‴) and round-off O(ε·L/h) are both below 1e-9 m.
+//! with fᵢ the force a unit tension applies at node pᵢ of the path (path points and wrap
+//! tangent points, [`UnitTension`]), the nodes moving with their bodies (and moving path
+//! points with their coordinates), and coordinates coupled to qₖ by a
+//! `CoordinateCouplerConstraint` moving with it. For a path without wraps this is −dL/dqₖ;
+//! over wraps it is what OpenSim applies, whose straight segments run between the tangent
+//! points as first placed in the pose (see [`crate::ms::wrap`]). The derivative is a central
+//! difference with a step of 1e-6 (rad or m): truncation O(h²) and round-off O(ε/h) are both
+//! below 1e-9 m.
 //! The lengthening speed is L̇ = Σₖ (dL/dqₖ) q̇ₖ over the independent coordinates.
 
 use nalgebra::Vector3;
 
 use super::kinematics::{Frame, Kinematics};
 use super::model::{CoordId, Model};
-use super::path::path_length;
+use super::path::{path_length, UnitTension};
 
 /// Central-difference step for moment arms [rad or m].
 pub const MOMENT_ARM_STEP: f64 = 1e-6;
@@ -27,6 +32,7 @@ pub struct PathEvaluator<'m> {
     pub model: &'m Model,
     kin: Kinematics,
     poses: Vec<Frame>,
+    poses_minus: Vec<Frame>,
     scratch: Vec<Vector3<f64>>,
     q: Vec<f64>,
 }
@@ -37,6 +43,7 @@ impl<'m> PathEvaluator<'m> {
             model,
             kin: Kinematics::new(model),
             poses: Vec::new(),
+            poses_minus: Vec::new(),
             scratch: Vec::new(),
             q: vec![0.0; model.nq()],
         }
@@ -53,25 +60,31 @@ impl<'m> PathEvaluator<'m> {
     /// Moment arms [m] of all muscles about each coordinate in `coords`:
     /// `out[c][m]`. `q` must satisfy the couplers.
     pub fn moment_arms(&mut self, q: &[f64], coords: &[CoordId], out: &mut [Vec<f64>]) {
-        let nm = self.model.muscles.len();
-        let mut lp = vec![0.0; nm];
-        let mut lm = vec![0.0; nm];
+        let model = self.model;
+        self.kin.body_poses(model, q, &mut self.poses);
+        let tension: Vec<UnitTension> = model
+            .muscles
+            .iter()
+            .map(|m| UnitTension::new(model, &m.path, &self.poses, q, &mut self.scratch))
+            .collect();
+        let h = MOMENT_ARM_STEP;
+        let mut qm = vec![0.0; q.len()];
         for (k, c) in coords.iter().enumerate() {
-            let h = MOMENT_ARM_STEP;
             self.q.copy_from_slice(q);
-            self.q[c.index()] = q[c.index()] + h;
-            self.model.enforce_couplers(&mut self.q);
-            let qp = std::mem::take(&mut self.q);
-            self.lengths(&qp, &mut lp);
-            self.q = qp;
-            self.q.copy_from_slice(q);
-            self.q[c.index()] = q[c.index()] - h;
-            self.model.enforce_couplers(&mut self.q);
-            let qm = std::mem::take(&mut self.q);
-            self.lengths(&qm, &mut lm);
-            self.q = qm;
-            for m in 0..nm {
-                out[k][m] = -(lp[m] - lm[m]) / (2.0 * h);
+            self.q[c.index()] += h;
+            model.enforce_couplers(&mut self.q);
+            qm.copy_from_slice(q);
+            qm[c.index()] -= h;
+            model.enforce_couplers(&mut qm);
+            self.kin.body_poses(model, &self.q, &mut self.poses);
+            self.kin.body_poses(model, &qm, &mut self.poses_minus);
+            for (m, t) in tension.iter().enumerate() {
+                let w = t.work(
+                    &model.muscles[m].path,
+                    (&self.poses, &self.q),
+                    (&self.poses_minus, &qm),
+                );
+                out[k][m] = w / (2.0 * h);
             }
         }
     }

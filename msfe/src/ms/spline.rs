@@ -95,7 +95,12 @@ fn basis_derivs(knots: &[f64], span: usize, x: f64, p: usize, nd: usize) -> Tab 
 /// `ab[j * ld + kl + ku + i − j]`, and pivoting fills up to kl + ku super-diagonals.
 /// `rows[i]` holds (first column, values); returns `None` if singular.
 fn solve_banded(n: usize, rows: Vec<(usize, Vec<f64>)>, mut rhs: Vec<f64>) -> Option<Vec<f64>> {
-    let kl = rows.iter().enumerate().map(|(i, (c, _))| i.saturating_sub(*c)).max().unwrap_or(0);
+    let kl = rows
+        .iter()
+        .enumerate()
+        .map(|(i, (c, _))| i.saturating_sub(*c))
+        .max()
+        .unwrap_or(0);
     let ku = rows
         .iter()
         .enumerate()

@@ -114,7 +114,11 @@ impl TrialFiles {
                 }
                 Ok((model, read_sto(&self.coordinates)?))
             },
-            || self.external_loads.as_ref().map(|p| ExternalLoads::read(p, window)),
+            || {
+                self.external_loads
+                    .as_ref()
+                    .map(|p| ExternalLoads::read(p, window))
+            },
         );
         let (model, coordinates) = first?;
         let (a, b) = (

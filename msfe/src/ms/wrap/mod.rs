@@ -29,7 +29,9 @@ pub mod path;
 mod sphere;
 mod torus;
 
-pub use path::{active_range, wrap_path, wrapped_length, PlacedWrap, SurfaceSpan, WrappedPath};
+pub use path::{
+    active_range, wrap_path, wrapped_length, PathNode, PlacedWrap, SurfaceSpan, WrappedPath,
+};
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

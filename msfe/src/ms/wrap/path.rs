@@ -20,6 +20,24 @@
 //! swapped. The length is the sum of the straight segments plus, between the two tangent points
 //! of a wrap, that wrap's surface length.
 //!
+//! # Where the tangent points are, and where OpenSim says they are
+//!
+//! OpenSim caches each point's ground location (`Point::getLocationInGround`) at the first
+//! query for the pose, and moving a tangent point (`PathWrapPoint::setLocation`) does not clear
+//! that cache. The wraps themselves use the tangent points' current locations, but every
+//! straight segment length, in the passes' length sums, in the choice of the wrapped segment
+//! that lengthens the path least and in the final length, uses the cached ones: for each
+//! tangent point, where it was when its ground location was first asked for (at the first
+//! length change or length sum that involved it, usually the end of the first pass). The
+//! surface lengths are always the current ones. So with several interacting wraps the length
+//! OpenSim reports is not that of a continuous path: for Rajagopal 2016's `gasmed_l` at the
+//! default pose the tangent points of the shank wrap stay where the first pass put them (a
+//! wrap of the whole segment, before the condyle wrap existed), 6 mm from their final place.
+//! We do the same, so lengths match OpenSim's; [`WrappedPath`] gives both sets of positions.
+//! With one path wrap the two agree (no tangent point is asked for before its only placement).
+//! OpenSim's moment arms (`produceForces`) take the segment directions from the cached
+//! locations and apply the forces at the current ones.
+//!
 //! # Departures from OpenSim
 //!
 //! * A range end beyond the last point is clamped to it (OpenSim would fail).
@@ -62,17 +80,38 @@ pub struct PlacedWrap<'a> {
 pub struct SurfaceSpan {
     /// Index of the path wrap.
     pub wrap: usize,
-    /// Index in [`WrappedPath::points`] of the first tangent point.
+    /// Index in [`WrappedPath::nodes`] of the first tangent point.
     pub first: usize,
     /// Surface length, m.
     pub length: f64,
 }
 
+/// An element of a wrapped path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PathNode {
+    /// A path point, by index in the points given.
+    Point(usize),
+    /// A tangent point of a path wrap (by index): its first (`second` false) or second.
+    Tangent {
+        /// Index of the path wrap.
+        wrap: usize,
+        /// Whether it is the tangent point nearer the path's end.
+        second: bool,
+    },
+}
+
 /// A wrapped path.
 #[derive(Clone, Debug)]
 pub struct WrappedPath {
-    /// Ground positions (m) of the path points with the tangent points inserted.
+    /// The path points with the tangent points inserted, in path order.
+    pub nodes: Vec<PathNode>,
+    /// Ground positions (m) of the nodes as OpenSim reports them (`getLocationInGround`,
+    /// see the module notes): the straight segments of [`length`](Self::length) join these.
     pub points: Vec<Vector3<f64>>,
+    /// Current ground positions (m) of the nodes: where the tangent points lie on their
+    /// surfaces, and where OpenSim applies the path's forces. Differs from `points` only at
+    /// tangent points of paths with several path wraps.
+    pub current: Vec<Vector3<f64>>,
     /// Path length, m.
     pub length: f64,
     /// The segments that run over a surface, in path order.
@@ -84,18 +123,20 @@ pub struct WrappedPath {
 pub fn wrap_path(points_ground: &[Vector3<f64>], wraps: &[PlacedWrap]) -> WrappedPath {
     let mut e = Engine::new(points_ground, wraps);
     e.run();
-    let points = e.nodes.iter().map(|&n| e.pos(n)).collect();
+    let length = e.length();
+    let points = (0..e.nodes.len()).map(|j| e.reported(e.nodes[j])).collect();
+    let current = e.nodes.iter().map(|&n| e.pos(n)).collect();
     let surfaces = e
         .nodes
         .windows(2)
         .enumerate()
         .filter_map(|(j, w)| match (w[0], w[1]) {
             (
-                Node::Tangent {
+                PathNode::Tangent {
                     wrap: a,
                     second: false,
                 },
-                Node::Tangent {
+                PathNode::Tangent {
                     wrap: b,
                     second: true,
                 },
@@ -108,8 +149,10 @@ pub fn wrap_path(points_ground: &[Vector3<f64>], wraps: &[PlacedWrap]) -> Wrappe
         })
         .collect();
     WrappedPath {
+        nodes: e.nodes,
         points,
-        length: e.length(),
+        current,
+        length,
         surfaces,
     }
 }
@@ -145,15 +188,6 @@ pub fn active_range(range: (i32, i32), active: &[bool]) -> Option<(i32, i32)> {
     Some((rank(first), rank(last)))
 }
 
-/// An element of the current path.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Node {
-    /// A path point, by index.
-    Point(usize),
-    /// A tangent point of a path wrap: its first (`second` false) or second.
-    Tangent { wrap: usize, second: bool },
-}
-
 /// The current wrap of a path wrap, in ground.
 #[derive(Clone, Copy, Debug)]
 struct Applied {
@@ -165,26 +199,32 @@ struct Applied {
 struct Engine<'p, 'w> {
     points: &'p [V3],
     wraps: &'w [PlacedWrap<'w>],
-    nodes: Vec<Node>,
+    nodes: Vec<PathNode>,
     applied: Vec<Option<Applied>>,
+    /// The ground positions of each path wrap's two tangent points as OpenSim's
+    /// `Point::getLocationInGround` reports them: cached at the first query and kept for the
+    /// rest of the pose (see the module notes).
+    reported: Vec<[Option<V3>; 2]>,
 }
 
 impl<'p, 'w> Engine<'p, 'w> {
     fn new(points: &'p [V3], wraps: &'w [PlacedWrap<'w>]) -> Self {
         let mut nodes = Vec::with_capacity(points.len() + 2 * wraps.len());
-        nodes.extend((0..points.len()).map(Node::Point));
+        nodes.extend((0..points.len()).map(PathNode::Point));
         Engine {
             points,
             wraps,
             nodes,
             applied: vec![None; wraps.len()],
+            reported: vec![[None; 2]; wraps.len()],
         }
     }
 
-    fn pos(&self, n: Node) -> V3 {
+    /// The current position of a node (what the wrap geometry uses).
+    fn pos(&self, n: PathNode) -> V3 {
         match n {
-            Node::Point(i) => self.points[i],
-            Node::Tangent { wrap, second } => {
+            PathNode::Point(i) => self.points[i],
+            PathNode::Tangent { wrap, second } => {
                 let a = self.applied[wrap].expect("tangent nodes exist only for applied wraps");
                 if second {
                     a.r2
@@ -195,17 +235,33 @@ impl<'p, 'w> Engine<'p, 'w> {
         }
     }
 
+    /// The position of a node as OpenSim's `getLocationInGround` gives it (what the lengths
+    /// use): for a tangent point the position it had when first asked for.
+    fn reported(&mut self, n: PathNode) -> V3 {
+        match n {
+            PathNode::Point(i) => self.points[i],
+            PathNode::Tangent { wrap, second } => {
+                let current = self.pos(n);
+                *self.reported[wrap][usize::from(second)].get_or_insert(current)
+            }
+        }
+    }
+
     /// Whether two path wraps use the same wrap object.
     fn same_object(&self, a: usize, b: usize) -> bool {
         a == b || ptr::eq(self.wraps[a].object, self.wraps[b].object)
     }
 
     /// OpenSim `calcLengthAfterPathComputation`.
-    fn length(&self) -> f64 {
-        self.nodes
-            .windows(2)
-            .map(|w| match (w[0], w[1]) {
-                (Node::Tangent { wrap: a, .. }, Node::Tangent { wrap: b, second })
+    fn length(&mut self) -> f64 {
+        let mut length = 0.0;
+        for j in 1..self.nodes.len() {
+            let (n1, n2) = (self.nodes[j - 1], self.nodes[j]);
+            // OpenSim takes every point to ground, the tangent points included.
+            let g1 = self.reported(n1);
+            let g2 = self.reported(n2);
+            length += match (n1, n2) {
+                (PathNode::Tangent { wrap: a, .. }, PathNode::Tangent { wrap: b, second })
                     if self.same_object(a, b) =>
                 {
                     if second {
@@ -214,14 +270,15 @@ impl<'p, 'w> Engine<'p, 'w> {
                         0.0
                     }
                 }
-                (n1, n2) => (self.pos(n2) - self.pos(n1)).norm(),
-            })
-            .sum()
+                _ => (g2 - g1).norm(),
+            };
+        }
+        length
     }
 
     /// Takes the tangent points of path wrap `w` out of the path.
     fn remove(&mut self, w: usize) {
-        let first = Node::Tangent {
+        let first = PathNode::Tangent {
             wrap: w,
             second: false,
         };
@@ -231,95 +288,112 @@ impl<'p, 'w> Engine<'p, 'w> {
         self.applied[w] = None;
     }
 
+    /// Applies path wrap `w` to the current path (one step of OpenSim's `applyWrapObjects`):
+    /// the status of the last segment tried, or `None` when OpenSim would stop applying path
+    /// wraps for this pose.
+    fn apply(&mut self, w: usize) -> Option<WrapStatus> {
+        self.remove(w);
+        let pw = &self.wraps[w];
+        if !pw.object.active {
+            return Some(WrapStatus::NoWrap);
+        }
+        let np = self.points.len();
+        let start = if pw.range.0 < 1 {
+            0
+        } else {
+            pw.range.0 as usize - 1
+        };
+        let end = if pw.range.1 < 1 {
+            np - 1
+        } else {
+            (pw.range.1 as usize - 1).min(np - 1)
+        };
+        if start > end {
+            return None;
+        }
+        let find = |k| self.nodes.iter().position(|&n| n == PathNode::Point(k));
+        let (s, e) = (find(start)?, find(end)?);
+        let single = self.wraps.len() == 1;
+        let to_local = |g: V3| pw.pose.inverse_transform_point(&Point3::from(g)).coords;
+        let to_ground = |l: V3| pw.pose.transform_point(&Point3::from(l)).coords;
+        let mut result = WrapStatus::NoWrap;
+        let mut best: Option<(usize, SegmentWrap)> = None;
+        let mut min_change = f64::INFINITY;
+        for pt1 in s..e {
+            let (n1, n2) = (self.nodes[pt1], self.nodes[pt1 + 1]);
+            if let (PathNode::Tangent { wrap: a, .. }, PathNode::Tangent { wrap: b, .. }) = (n1, n2)
+            {
+                if self.same_object(a, b) {
+                    continue;
+                }
+            }
+            let out = segment(
+                pw.object,
+                pw.method,
+                &to_local(self.pos(n1)),
+                &to_local(self.pos(n2)),
+                single,
+                None,
+            );
+            result = out.status;
+            if out.status == WrapStatus::MandatoryWrap {
+                best = Some((pt1, out));
+                break;
+            }
+            if out.status == WrapStatus::Wrapped {
+                // OpenSim `calcPathLengthChange`: the end points as `getLocationInGround`
+                // reports them, the new tangent points as they are.
+                let g1 = self.reported(n1);
+                let g2 = self.reported(n2);
+                let change =
+                    (to_ground(out.r1) - g1).norm() + out.length + (g2 - to_ground(out.r2)).norm()
+                        - (g2 - g1).norm();
+                if change < min_change {
+                    best = Some((pt1, out));
+                    min_change = change;
+                }
+            }
+        }
+        if let Some((pt1, out)) = best {
+            self.applied[w] = Some(Applied {
+                r1: to_ground(out.r1),
+                r2: to_ground(out.r2),
+                length: out.length,
+            });
+            self.nodes.insert(
+                pt1 + 1,
+                PathNode::Tangent {
+                    wrap: w,
+                    second: false,
+                },
+            );
+            self.nodes.insert(
+                pt1 + 2,
+                PathNode::Tangent {
+                    wrap: w,
+                    second: true,
+                },
+            );
+        }
+        Some(result)
+    }
+
     /// OpenSim `applyWrapObjects`.
     fn run(&mut self) {
         let nw = self.wraps.len();
-        let np = self.points.len();
-        if nw == 0 || np == 0 {
+        if nw == 0 || self.points.is_empty() {
             return;
         }
-        let single = nw == 1;
-        let passes = if single { 1 } else { MAX_PASSES };
+        let passes = if nw == 1 { 1 } else { MAX_PASSES };
         let mut swapped = false;
         let mut last_length = f64::INFINITY;
         for pass in 0..passes {
             let mut first_two = [WrapStatus::NoWrap; 2];
             for i in 0..nw {
                 let w = if swapped && i < 2 { 1 - i } else { i };
-                self.remove(w);
-                let pw = &self.wraps[w];
-                let mut result = WrapStatus::NoWrap;
-                if pw.object.active {
-                    let start = if pw.range.0 < 1 {
-                        0
-                    } else {
-                        pw.range.0 as usize - 1
-                    };
-                    let end = if pw.range.1 < 1 {
-                        np - 1
-                    } else {
-                        (pw.range.1 as usize - 1).min(np - 1)
-                    };
-                    if start > end {
-                        return;
-                    }
-                    let find = |k| self.nodes.iter().position(|&n| n == Node::Point(k));
-                    let (Some(s), Some(e)) = (find(start), find(end)) else {
-                        return;
-                    };
-                    let mut best: Option<(usize, SegmentWrap)> = None;
-                    let mut min_change = f64::INFINITY;
-                    for pt1 in s..e {
-                        let (n1, n2) = (self.nodes[pt1], self.nodes[pt1 + 1]);
-                        if let (Node::Tangent { wrap: a, .. }, Node::Tangent { wrap: b, .. }) =
-                            (n1, n2)
-                        {
-                            if self.same_object(a, b) {
-                                continue;
-                            }
-                        }
-                        let to_local =
-                            |g: V3| pw.pose.inverse_transform_point(&Point3::from(g)).coords;
-                        let l1 = to_local(self.pos(n1));
-                        let l2 = to_local(self.pos(n2));
-                        let out = segment(pw.object, pw.method, &l1, &l2, single, None);
-                        result = out.status;
-                        if out.status == WrapStatus::MandatoryWrap {
-                            best = Some((pt1, out));
-                            break;
-                        }
-                        if out.status == WrapStatus::Wrapped {
-                            let change = (out.r1 - l1).norm() + out.length + (l2 - out.r2).norm()
-                                - (l2 - l1).norm();
-                            if change < min_change {
-                                best = Some((pt1, out));
-                                min_change = change;
-                            }
-                        }
-                    }
-                    if let Some((pt1, out)) = best {
-                        let to_ground = |l: V3| pw.pose.transform_point(&Point3::from(l)).coords;
-                        self.applied[w] = Some(Applied {
-                            r1: to_ground(out.r1),
-                            r2: to_ground(out.r2),
-                            length: out.length,
-                        });
-                        self.nodes.insert(
-                            pt1 + 1,
-                            Node::Tangent {
-                                wrap: w,
-                                second: false,
-                            },
-                        );
-                        self.nodes.insert(
-                            pt1 + 2,
-                            Node::Tangent {
-                                wrap: w,
-                                second: true,
-                            },
-                        );
-                    }
-                }
+                let Some(result) = self.apply(w) else {
+                    return;
+                };
                 if let Some(slot) = first_two.get_mut(i) {
                     *slot = result;
                 }
@@ -427,6 +501,8 @@ mod tests {
             assert!((l.xy().norm() - R).abs() < 1e-12);
         }
         assert!((wrapped_length(&pts, &wraps) - p.length).abs() < 1e-15);
+        // One path wrap: OpenSim's reported positions are the current ones.
+        assert_eq!(p.points, p.current);
     }
 
     #[test]
@@ -451,31 +527,97 @@ mod tests {
         assert!((l - straight(&pts)).abs() < 1e-12);
     }
 
+    /// The tangent point from `p` to the circle of radius `R` about `c` (in the xy plane) on
+    /// its +y side.
+    fn upper_tangent(p: V3, c: V3) -> V3 {
+        let d = p - c;
+        let (phi, a) = (d.y.atan2(d.x), (R / d.norm()).acos());
+        let at = |t: f64| c + V3::new(t.cos(), t.sin(), 0.0) * R;
+        let (u, v) = (at(phi + a), at(phi - a));
+        if u.y > v.y {
+            u
+        } else {
+            v
+        }
+    }
+
+    /// The arc length between two points of the circle of radius `R` about `c`.
+    fn arc(c: V3, u: V3, v: V3) -> f64 {
+        let (u, v) = (u - c, v - c);
+        R * u.cross(&v).norm().atan2(u.dot(&v))
+    }
+
     #[test]
-    fn two_cylinders_in_series_converge_to_the_shortest_path() {
-        // Cylinders at x = ∓c, both unconstrained; the path goes over both tops. The exact
-        // shortest path: tangent, arc to the top, the common tangent y = R, arc, tangent.
+    fn two_cylinders_in_series_use_the_first_pass_tangent_points_for_the_straight_segments() {
+        // Cylinders at x = ∓c, both unconstrained, the path over both tops, all in the plane
+        // z = 0 (so the multi-wrap tangency refinement, which moves points along the axes, has
+        // nothing to do). OpenSim, pass by pass:
+        //   1: A wraps P0→P1 (tangents from P0 and from P1); B wraps A2→P1.
+        //   2: A wraps P0→B1: A2 becomes the tangent from B1; then B wraps A2→P1 again.
+        //   3: the same; its length differs from pass 2's by < 1e-9 m, so it stops.
+        // Every straight segment uses the tangent points where pass 1 put them (the ground
+        // locations OpenSim cached at the end of pass 1); the arcs use the final ones.
         let c = 0.05;
         let a = cylinder(Quadrant::All);
         let b = cylinder(Quadrant::All);
-        let ia = Isometry3::translation(-c, 0.0, 0.0);
-        let ib = Isometry3::translation(c, 0.0, 0.0);
-        let (x0, y0) = (0.15, 0.005);
-        let pts = [V3::new(-x0, y0, 0.0), V3::new(x0, y0, 0.0)];
-        let wraps = [placed(&a, ia, (-1, -1)), placed(&b, ib, (-1, -1))];
+        let (ca, cb) = (V3::new(-c, 0.0, 0.0), V3::new(c, 0.0, 0.0));
+        let wraps = [
+            placed(&a, Isometry3::translation(-c, 0.0, 0.0), (-1, -1)),
+            placed(&b, Isometry3::translation(c, 0.0, 0.0), (-1, -1)),
+        ];
+        let pts = [V3::new(-0.15, 0.005, 0.0), V3::new(0.15, 0.005, 0.0)];
         let p = wrap_path(&pts, &wraps);
-        let d = x0 - c;
-        let dd = d.hypot(y0);
-        let half = (dd * dd - R * R).sqrt() + R * (PI / 2.0 - y0.atan2(d) - (R / dd).acos()) + c;
-        // OpenSim stops iterating once a pass changes the length by < 0.5 mm; the remaining
-        // error is far smaller than that here (the passes converge geometrically).
+
+        let a1 = upper_tangent(pts[0], ca);
+        let b2 = upper_tangent(pts[1], cb);
+        let a2_first = upper_tangent(pts[1], ca);
+        let b1_first = upper_tangent(a2_first, cb);
+        let mut b1 = b1_first;
+        let mut a2 = a2_first;
+        let mut lengths = Vec::new();
+        for _pass in 2..=3 {
+            a2 = upper_tangent(b1, ca);
+            b1 = upper_tangent(a2, cb);
+            lengths.push(arc(ca, a1, a2) + arc(cb, b1, b2));
+        }
+        let straight = (a1 - pts[0]).norm() + (b1_first - a2_first).norm() + (pts[1] - b2).norm();
+        // Pass 2 changes the length by 1.5 mm (> 0.5 mm), pass 3 by far less.
+        let first = straight + arc(ca, a1, a2_first) + arc(cb, b1_first, b2);
+        assert!((straight + lengths[0] - first).abs() > 1e-3);
+        assert!((lengths[1] - lengths[0]).abs() < 1e-8);
+        let expected = straight + lengths[1];
+        // Planar: the cylinder code and these circle formulas agree up to rounding (~1e-16 m
+        // per term); 1e-12 m is far below the 1.5 mm the cached points make.
         assert!(
-            (p.length - 2.0 * half).abs() < 1e-4,
+            (p.length - expected).abs() < 1e-12,
             "{}",
-            p.length - 2.0 * half
+            p.length - expected
         );
-        assert_eq!(p.surfaces.len(), 2);
-        assert!(p.length > straight(&pts));
+        assert!((wrapped_length(&pts, &wraps) - p.length).abs() < 1e-15);
+        // The continuous path over the final tangent points is 1.5 mm longer.
+        let shortest = 2.0 * ((a1 - pts[0]).norm() + arc(ca, a1, V3::new(-c, R, 0.0)) + c);
+        assert!((p.length - shortest + 1.5128e-3).abs() < 1e-7);
+
+        let t = |wrap, second| PathNode::Tangent { wrap, second };
+        let nodes = [PathNode::Point(0), t(0, false), t(0, true)];
+        let nodes = [&nodes[..], &[t(1, false), t(1, true), PathNode::Point(1)]].concat();
+        assert_eq!(p.nodes, nodes);
+        let near = |u: &V3, v: &V3| (u - v).norm() < 1e-12;
+        for (k, (reported, current)) in [(a1, a1), (a2_first, a2), (b1_first, b1), (b2, b2)]
+            .iter()
+            .enumerate()
+        {
+            assert!(near(&p.points[k + 1], reported), "{k}");
+            assert!(near(&p.current[k + 1], current), "{k}");
+        }
+        assert!((p.points[2] - p.current[2]).norm() > 1e-3);
+        assert_eq!(
+            p.surfaces
+                .iter()
+                .map(|s| (s.wrap, s.first))
+                .collect::<Vec<_>>(),
+            vec![(0, 1), (1, 3)]
+        );
     }
 
     #[test]
@@ -515,81 +657,5 @@ mod tests {
         assert_eq!(active_range((2, 4), &active), Some((2, 3)));
         assert_eq!(active_range((2, 2), &active), None);
         assert_eq!(active_range((5, -1), &active), None);
-    }
-}
-
-#[cfg(test)]
-mod scratch {
-    use super::super::{Quadrant, WrapGeometry};
-    use super::*;
-    use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion};
-    #[test]
-    fn scratch_gasmed() {
-        let pts = [
-            V3::new(-0.048276, 0.48271, -0.056459999999999996),
-            V3::new(
-                -0.11064646000000002,
-                0.0461348000000001,
-                -0.07861473999999999,
-            ),
-        ];
-        let rot0 = Matrix3::new(
-            0.09250751556083453,
-            0.9953190960033036,
-            -0.027968852245463464,
-            0.9810600237758774,
-            -0.0863092788072948,
-            0.17341262393677936,
-            0.17018692462594234,
-            -0.043481093856195155,
-            -0.9844520329418961,
-        );
-        let tr0 = V3::new(-0.06367646, 0.38308480000000006, -0.07269474);
-        let rot1 = Matrix3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
-        let tr1 = V3::new(-0.051276, 0.45151, -0.07726);
-        let iso = |r: Matrix3<f64>, t: V3| {
-            Isometry3::from_parts(
-                Translation3::from(t),
-                UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-            )
-        };
-        let a = WrapObject {
-            name: "shank".into(),
-            geometry: WrapGeometry::Cylinder {
-                radius: 0.055,
-                length: 0.1,
-            },
-            quadrant: Quadrant::NegY,
-            active: true,
-        };
-        let b = WrapObject {
-            name: "cond".into(),
-            geometry: WrapGeometry::Cylinder {
-                radius: 0.025,
-                length: 0.1,
-            },
-            quadrant: Quadrant::All,
-            active: true,
-        };
-        let wraps = [
-            PlacedWrap {
-                object: &a,
-                method: WrapMethod::Hybrid,
-                pose: iso(rot0, tr0),
-                range: (-1, -1),
-            },
-            PlacedWrap {
-                object: &b,
-                method: WrapMethod::Hybrid,
-                pose: iso(rot1, tr1),
-                range: (-1, -1),
-            },
-        ];
-        let p = wrap_path(&pts, &wraps);
-        eprintln!("len {:.11} (osim 0.45671272362)", p.length);
-        for q in &p.points {
-            eprintln!("{:?}", q);
-        }
-        eprintln!("{:?}", p.surfaces);
     }
 }
