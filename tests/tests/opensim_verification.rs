@@ -13,7 +13,6 @@ fn muscle_analysis_case(
     reference: &Path,
     prefix: &str,
     tol_mm: f64,
-    exempt: &[&str],
 ) {
     let trial = files.load().unwrap();
     let coords: Vec<String> = coords.iter().map(|s| s.to_string()).collect();
@@ -32,9 +31,6 @@ fn muscle_analysis_case(
             worst * 1e3
         );
         for (col, _, mx, t) in &c.per_column {
-            if exempt.contains(&col.as_str()) && s == "Length" {
-                continue;
-            }
             assert!(
                 mx * 1e3 <= tol_mm,
                 "{s} {col}: {:.3} mm at {t:.3} s (limit {tol_mm} mm)",
@@ -65,7 +61,6 @@ fn ankle_spring_lengths_and_moment_arms_match_opensim() {
         &g,
         "walk_subject01_ankle_spring_MA",
         0.5,
-        &[],
     );
 }
 
@@ -93,7 +88,6 @@ fn gait2354_lengths_and_moment_arms_match_opensim() {
         &d.join("opensim-generated/gait2354_subject01_walk1"),
         "gait2354_walk1_MA",
         0.5,
-        &[],
     );
 }
 
@@ -121,7 +115,6 @@ fn rajagopal_wrapped_paths_match_opensim() {
         &r,
         "rajagopal2016_rom_MA",
         0.5,
-        &[],
     );
 }
 
