@@ -14,22 +14,51 @@ cargo build --release -q --bin kneeplan
 KP="$(pwd)/target/release/kneeplan"
 W="$(mktemp -d)"; trap 'rm -rf "$W"' EXIT
 cp -r "$DATA/opensim-core/so_ankle_spring" "$W/ankle"
-"$V/bin/python" - "$W" "$KP" "$DATA" <<'PY'
+cp -r "$DATA/opensim-models/Gait2354_Simbody" "$W/gait"
+"$V/bin/python" - "$W" "$KP" <<'PY'
 import opensim as o, os, statistics, subprocess, sys, time
-w, kp, data = sys.argv[1:]
-def osim_run():
-    os.chdir(f"{w}/ankle")
-    t = o.AnalyzeTool("staticoptimization_spring_Setup.xml"); t0 = time.perf_counter(); t.run(); return time.perf_counter() - t0
-def kp_run(args):
-    t0 = time.perf_counter(); subprocess.run([kp] + args, check=True, stdout=subprocess.DEVNULL); return time.perf_counter() - t0
+w, kp = sys.argv[1:]
 o.Logger.setLevelString("error")
-ankle = ["ms", "so", "--setup", f"{w}/ankle/staticoptimization_spring_Setup.xml", "--out", f"{w}/kp_ankle"]
-g = f"{data}/opensim-models/Gait2354_Simbody"
-gait = ["ms", "so", "--model", f"{g}/subject01_simbody.osim", "--coordinates", f"{g}/OutputReference/subject01_walk1_ik.mot",
-        "--external-loads", f"{g}/subject01_walk1_grf.xml", "--actuators", f"{g}/gait2354_CMC_Actuators.xml", "--lowpass", "6", "--out", f"{w}/kp_gait"]
-os_t = statistics.median(osim_run() for _ in range(3))
-kp_t = statistics.median(kp_run(ankle) for _ in range(5))
-kp_g = statistics.median(kp_run(gait) for _ in range(5))
-print(f"ankle spring SO: OpenSim {os_t:.3f} s, kneeplan (whole process) {kp_t:.3f} s, ratio {os_t / kp_t:.1f}x")
-print(f"Gait2354 SO: kneeplan (whole process) {kp_g:.3f} s (OpenSim 4.6 on this machine: 4.37 s, ratio {4.37 / kp_g:.1f}x)")
+
+def gait_setup():
+    """AnalyzeTool + StaticOptimization for Gait2354 walking (reserves and residuals from the
+    pipeline's CMC actuator set, 6 Hz coordinate filter), written where the inputs are."""
+    os.chdir(f"{w}/gait")
+    t = o.AnalyzeTool()
+    t.setName("gait2354_walk1")
+    t.setModelFilename("subject01_simbody.osim")
+    t.setCoordinatesFileName("OutputReference/subject01_walk1_ik.mot")
+    t.setExternalLoadsFileName("subject01_walk1_grf.xml")
+    t.setLowpassCutoffFrequency(6.0)
+    t.setInitialTime(0.4)
+    t.setFinalTime(1.6)
+    t.setResultsDir("results_SO")
+    t.setReplaceForceSet(False)
+    files = o.ArrayStr()
+    files.append("gait2354_CMC_Actuators.xml")
+    t.setForceSetFiles(files)
+    so = o.StaticOptimization()
+    so.setStartTime(0.4)
+    so.setEndTime(1.6)
+    so.setActivationExponent(2)
+    so.setUseMusclePhysiology(True)
+    so.setConvergenceCriterion(1e-4)
+    so.setMaxIterations(100)
+    t.getAnalysisSet().cloneAndAppend(so)
+    t.printToXML("setup_so.xml")
+    return f"{w}/gait/setup_so.xml"
+
+def osim_run(setup):
+    os.chdir(os.path.dirname(setup))
+    t = o.AnalyzeTool(setup); t0 = time.perf_counter(); t.run(); return time.perf_counter() - t0
+
+def kp_run(setup):
+    t0 = time.perf_counter()
+    subprocess.run([kp, "ms", "so", "--setup", setup, "--out", f"{w}/kp"], check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+for name, setup in [("ankle spring", f"{w}/ankle/staticoptimization_spring_Setup.xml"), ("Gait2354 walking", gait_setup())]:
+    os_t = statistics.median(osim_run(setup) for _ in range(3))
+    kp_t = statistics.median(kp_run(setup) for _ in range(5))
+    print(f"{name} SO: OpenSim {os_t:.3f} s, kneeplan (whole process) {kp_t:.3f} s, ratio {os_t / kp_t:.1f}x")
 PY
