@@ -308,6 +308,13 @@ mod tests {
     }
 
     #[test]
+    fn constant_has_no_slope() {
+        let c = Function::Constant { value: 0.25 };
+        assert_eq!(c.eval(-3.0), [0.25, 0.0, 0.0]);
+        assert!(c.is_constant());
+    }
+
+    #[test]
     fn piecewise_linear_and_linear() {
         let f = Function::PiecewiseLinear {
             x: vec![0.0, 1.0, 2.0],
