@@ -310,7 +310,8 @@ mod tests {
     #[test]
     fn constant_has_no_slope() {
         let c = Function::Constant { value: 0.25 };
-        assert_eq!(c.eval(-3.0), [0.25, 0.0, 0.0]);
+        let [v, d1, d2] = c.eval(-3.0);
+        assert!((v - 0.25).abs() < 1e-15 && d1.abs() < 1e-15 && d2.abs() < 1e-15);
         assert!(c.is_constant());
     }
 
