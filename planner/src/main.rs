@@ -10,6 +10,7 @@ use msfe::io::setup::{
     StaticOptimizationSettings,
 };
 use msfe::io::sto::write_sto;
+use msfe::ms::emg_assisted as emg;
 use msfe::ms::static_optimization::SoSettings;
 use msfe::ms::tools::{self, result_path, TrialFiles};
 
@@ -72,6 +73,70 @@ enum MsVerb {
     Id {
         #[command(flatten)]
         trial: TrialArgs,
+    },
+    /// Calibrate an EMG-informed subject on one or more trials (CEINMS-style).
+    #[command(
+        after_help = "Example:\n  kneeplan ms calibrate --model gait2392.osim --subject-xml subject.xml --trial data/walk36 --t0 19 --t1 24 --dofs hip_flexion_r,knee_angle_r,ankle_angle_r --out calibrated.toml"
+    )]
+    Calibrate {
+        /// OpenSim model giving the muscle paths.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Uncalibrated CEINMS subject XML (muscle set and initial parameters).
+        #[arg(long)]
+        subject_xml: Option<PathBuf>,
+        /// A kneeplan subject TOML instead of the CEINMS XML.
+        #[arg(long)]
+        subject: Option<PathBuf>,
+        /// Trial folders (ik.sto, id.sto, emgFilt.sto).
+        #[arg(long, required = true)]
+        trial: Vec<PathBuf>,
+        #[arg(long)]
+        t0: f64,
+        #[arg(long)]
+        t1: f64,
+        /// Degrees of freedom whose moments are tracked.
+        #[arg(long, value_delimiter = ',')]
+        dofs: Vec<String>,
+        /// Simulated-annealing iterations (each one EMG-driven run of every trial).
+        #[arg(long, default_value_t = 30000)]
+        iterations: u64,
+        /// Calibrated subject (TOML); a CEINMS XML copy is written beside it.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// EMG-assisted muscle forces of a trial with a calibrated subject.
+    #[command(
+        after_help = "Example:\n  kneeplan ms assist --subject calibrated.toml --trial data/walk45 --t0 19 --t1 24 --out assist/ --json"
+    )]
+    Assist {
+        #[arg(long)]
+        subject: PathBuf,
+        #[arg(long)]
+        trial: PathBuf,
+        #[arg(long)]
+        t0: f64,
+        #[arg(long)]
+        t1: f64,
+        /// Degrees of freedom (default: all of the subject's).
+        #[arg(long, value_delimiter = ',')]
+        dofs: Vec<String>,
+        /// hybrid (default), emg-driven or static-optimization.
+        #[arg(long, default_value = "hybrid")]
+        mode: String,
+        /// Hybrid weights α (moments), β (activations), γ (EMG tracking).
+        #[arg(long)]
+        alpha: Option<f64>,
+        #[arg(long)]
+        beta: Option<f64>,
+        #[arg(long)]
+        gamma: Option<f64>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
     },
     /// Static optimisation (<name>_StaticOptimization_force.sto and _activation.sto).
     #[command(
@@ -269,6 +334,103 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let written = write_all(&t.results_directory, &t.name, &tables, t.precision.max(8))?;
             report(trial.json, &written, &[])
         }
+        Noun::Ms(MsVerb::Calibrate {
+            model,
+            subject_xml,
+            subject,
+            trial,
+            t0,
+            t1,
+            dofs,
+            iterations,
+            out,
+            json,
+        }) => {
+            let base = match (&subject, &subject_xml, &model) {
+                (Some(s), None, _) => load_subject(s)?,
+                (None, Some(x), Some(m)) => emg::EmgSubject::from_ceinms(
+                    &std::fs::canonicalize(m).with_context(|| format!("model {}", m.display()))?,
+                    &msfe::io::ceinms::read_ceinms_subject(x)?,
+                ),
+                _ => bail!("give --subject TOML, or --subject-xml with --model"),
+            };
+            let model = msfe::io::osim::read_osim(&base.model_file)?;
+            let trials = trial
+                .iter()
+                .map(|d| emg::prepare_trial(&model, &base, d, t0, t1, &dofs))
+                .collect::<msfe::Result<Vec<_>>>()?;
+            let settings = emg::CalibrationSettings {
+                iterations,
+                ..Default::default()
+            };
+            let calibrated = emg::calibrate(&base, &trials, &settings)?;
+            let text = toml::to_string_pretty(&calibrated)?;
+            msfe::io::sto::write_atomic(&out, text.as_bytes())?;
+            let xml = out.with_extension("xml");
+            msfe::io::sto::write_atomic(
+                &xml,
+                msfe::io::ceinms::format_ceinms_subject(&calibrated.to_ceinms()).as_bytes(),
+            )?;
+            let rec = calibrated.calibration.clone();
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"subject": out.display().to_string(), "ceinms_xml": xml.display().to_string(), "calibration": rec})
+                );
+            } else {
+                if let Some(r) = rec {
+                    println!("calibration cost (mean 1 - R² of the moments): {:.4} -> {:.4} in {} evaluations", r.cost_before, r.cost_after, r.evaluations);
+                }
+                println!("wrote {} and {}", out.display(), xml.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Noun::Ms(MsVerb::Assist {
+            subject,
+            trial,
+            t0,
+            t1,
+            dofs,
+            mode,
+            alpha,
+            beta,
+            gamma,
+            out,
+            json,
+        }) => {
+            let subject = load_subject(&subject)?;
+            let model = msfe::io::osim::read_osim(&subject.model_file)?;
+            let prepared = emg::prepare_trial(&model, &subject, &trial, t0, t1, &dofs)?;
+            let mode = match mode.as_str() {
+                "hybrid" => emg::AssistMode::Hybrid,
+                "emg-driven" => emg::AssistMode::EmgDriven,
+                "static-optimization" => emg::AssistMode::StaticOptimization,
+                other => {
+                    bail!("unknown --mode '{other}' (hybrid, emg-driven or static-optimization)")
+                }
+            };
+            let d = emg::HybridWeights::default();
+            let weights = emg::HybridWeights {
+                alpha: alpha.unwrap_or(d.alpha),
+                beta: beta.unwrap_or(d.beta),
+                gamma: gamma.unwrap_or(d.gamma),
+            };
+            let run = emg::assist(&subject, &prepared, mode, weights)?;
+            let mut written = Vec::new();
+            for (suffix, table) in emg::run_tables(&prepared, &run) {
+                let p = out.join(format!("{}_{suffix}.sto", prepared.name));
+                write_sto(&table, &p, 8)?;
+                written.push(p);
+            }
+            if json {
+                println!("{}", tracking_json(&prepared, &run));
+            } else {
+                for p in &written {
+                    println!("wrote {}", p.display());
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Noun::Ms(MsVerb::Id { trial }) => {
             let (files, setup) = trial.resolve(true)?;
             let t = files.load()?;
@@ -341,6 +503,52 @@ fn run(cli: Cli) -> Result<ExitCode> {
             })
         }
     }
+}
+
+fn load_subject(path: &Path) -> Result<msfe::ms::emg_assisted::EmgSubject> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut s: msfe::ms::emg_assisted::EmgSubject = toml::from_str(&text)
+        .with_context(|| format!("{}: not a kneeplan subject", path.display()))?;
+    if s.model_file.is_relative() {
+        s.model_file = path.parent().unwrap_or(Path::new(".")).join(&s.model_file);
+    }
+    Ok(s)
+}
+
+fn tracking_json(trial: &emg::PreparedTrial, run: &emg::MuscleRun) -> serde_json::Value {
+    let p = trial.preroll;
+    let dofs: serde_json::Map<String, serde_json::Value> = trial
+        .dofs
+        .iter()
+        .enumerate()
+        .map(|(d, name)| {
+            let s = emg::tracking(&run.moment[d], &trial.id[d][p..]);
+            (
+                name.clone(),
+                serde_json::json!({"r2": s.r2, "rmse": s.rmse, "peak": s.peak}),
+            )
+        })
+        .collect();
+    let emgs: serde_json::Map<String, serde_json::Value> = trial
+        .muscles
+        .iter()
+        .enumerate()
+        .filter_map(|(m, name)| {
+            run.emg_activation[m].as_ref().map(|e| {
+                let n = e.len().max(1) as f64;
+                let rmse = (e
+                    .iter()
+                    .zip(&run.activation[m])
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt();
+                (name.clone(), serde_json::json!({"rmse": rmse}))
+            })
+        })
+        .collect();
+    serde_json::json!({"dofs": dofs, "emg": emgs})
 }
 
 fn report(json: bool, written: &[PathBuf], failures: &[(f64, String, f64)]) -> Result<ExitCode> {

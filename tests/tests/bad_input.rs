@@ -103,3 +103,148 @@ fn setup_pointing_at_a_missing_file_is_refused() {
         "{e}"
     );
 }
+
+mod emg {
+    use super::*;
+    use msfe::io::ceinms::parse_ceinms_subject;
+    use msfe::ms::emg_assisted::{self as emg, EmgSubject};
+    use std::path::Path;
+
+    const SUBJECT: &str = r#"<subject><muscleDefault><percentageChange>0.15</percentageChange><damping>0.1</damping>
+      <Curve><name>activeForceLength</name><xPoints>0.4 0.7 1 1.3 1.6</xPoints><yPoints>0 0.6 1 0.6 0</yPoints></Curve>
+      <Curve><name>passiveForceLength</name><xPoints>1 1.3 1.6</xPoints><yPoints>0 0.3 1</yPoints></Curve>
+      <Curve><name>forceVelocity</name><xPoints>-1 0 1</xPoints><yPoints>0 1 1.5</yPoints></Curve></muscleDefault>
+      <muscles>
+      <muscle><name>vasti</name><C1>-0.5</C1><C2>-0.5</C2><shapeFactor>-1</shapeFactor><optimalFiberLength>0.087</optimalFiberLength>
+      <pennationAngle>3</pennationAngle><tendonSlackLength>0.31</tendonSlackLength><maxIsometricForce>5000</maxIsometricForce><strengthCoefficient>1</strengthCoefficient></muscle>
+      <muscle><name>hamstrings</name><C1>-0.5</C1><C2>-0.5</C2><shapeFactor>-1</shapeFactor><optimalFiberLength>0.1</optimalFiberLength>
+      <pennationAngle>10</pennationAngle><tendonSlackLength>0.31</tendonSlackLength><maxIsometricForce>2600</maxIsometricForce><strengthCoefficient>1</strengthCoefficient></muscle>
+      </muscles>
+      <DoFs><DoF><name>knee_angle</name><muscleSequence>vasti hamstrings</muscleSequence></DoF></DoFs>
+      <Channels><Channel><name>vl</name><muscleSequence>vasti</muscleSequence></Channel>
+      <Channel><name>bf</name><muscleSequence>hamstrings</muscleSequence></Channel></Channels></subject>"#;
+
+    /// A trial folder for the generic knee: 2 s at 100 Hz.
+    fn trial(dir: &Path, emg_rows: usize, emg_value: &str, with_id: bool) {
+        let mut ik = String::from("ik\nversion=1\ninDegrees=yes\nendheader\ntime\tknee_angle\n");
+        let mut id = String::from("id\nversion=1\nendheader\ntime\tknee_angle_moment\n");
+        let mut e = String::from("emg\nendheader\ntime\tvl\tbf\n");
+        for i in 0..201 {
+            let t = i as f64 * 0.01;
+            ik.push_str(&format!("{t}\t{}\n", 45.0 - 45.0 * (3.0 * t).cos()));
+            id.push_str(&format!("{t}\t{}\n", 10.0 * (3.0 * t).sin()));
+            if i < emg_rows {
+                let v = if i == 50 {
+                    emg_value.to_string()
+                } else {
+                    "0.2".to_string()
+                };
+                e.push_str(&format!("{t}\t{v}\t0.1\n"));
+            }
+        }
+        fs::write(dir.join("ik.sto"), ik).unwrap();
+        if with_id {
+            fs::write(dir.join("id.sto"), id).unwrap();
+        }
+        fs::write(dir.join("emgFilt.sto"), e).unwrap();
+    }
+
+    fn subject(dir: &Path, text: &str) -> EmgSubject {
+        fs::write(dir.join("m.osim"), MODEL).unwrap();
+        EmgSubject::from_ceinms(
+            &dir.join("m.osim"),
+            &parse_ceinms_subject(Path::new("s.xml"), text).unwrap(),
+        )
+    }
+
+    fn prepare(dir: &Path, s: &EmgSubject) -> msfe::Result<emg::PreparedTrial> {
+        let model = msfe::io::osim::read_osim(&s.model_file).unwrap();
+        emg::prepare_trial(&model, s, dir, 0.5, 1.8, &[])
+    }
+
+    #[test]
+    fn a_good_trial_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 201, "0.2", true);
+        let s = subject(dir.path(), SUBJECT);
+        let t = prepare(dir.path(), &s).unwrap();
+        let run = emg::emg_driven(&s, &t).unwrap();
+        // Constant excitation 0.2 through a unit-gain filter and A = −1:
+        // a = (e^{−0.2} − 1)/(e^{−1} − 1) ≈ 0.2868.
+        let a = run.activation[0][10];
+        assert!(
+            (a - ((-0.2f64).exp() - 1.0) / ((-1.0f64).exp() - 1.0)).abs() < 1e-9,
+            "{a}"
+        );
+    }
+
+    #[test]
+    fn a_channel_mapped_to_no_muscle_is_refused() {
+        let bad = SUBJECT.replace(
+            "<Channel><name>bf</name><muscleSequence>hamstrings</muscleSequence>",
+            "<Channel><name>bf</name><muscleSequence></muscleSequence>",
+        );
+        let e = parse_ceinms_subject(Path::new("s.xml"), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("'bf'") && e.contains("no muscle") && e.contains("s.xml"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn emg_shorter_than_the_trial_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 120, "0.2", true);
+        let s = subject(dir.path(), SUBJECT);
+        let e = prepare(dir.path(), &s).unwrap_err().to_string();
+        assert!(
+            e.contains("emgFilt.sto") && e.contains("outside the data"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn negative_or_nan_emg_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 201, "-0.3", true);
+        let s = subject(dir.path(), SUBJECT);
+        let e = prepare(dir.path(), &s).unwrap_err().to_string();
+        assert!(
+            e.contains("emgFilt.sto") && e.contains("'vl'") && e.contains("negative"),
+            "{e}"
+        );
+        trial(dir.path(), 201, "NaN", true);
+        let e = prepare(dir.path(), &s).unwrap_err().to_string();
+        assert!(e.contains("emgFilt.sto") && e.contains("'vl'"), "{e}");
+    }
+
+    #[test]
+    fn unstable_activation_poles_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 201, "0.2", true);
+        let s = subject(
+            dir.path(),
+            &SUBJECT.replacen("<C1>-0.5</C1>", "<C1>-1.5</C1>", 1),
+        );
+        let t = prepare(dir.path(), &s).unwrap();
+        let e = emg::emg_driven(&s, &t).unwrap_err().to_string();
+        assert!(
+            e.contains("vasti") && e.contains("c1") && e.contains("stable"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_trial_without_inverse_dynamics_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 201, "0.2", false);
+        let s = subject(dir.path(), SUBJECT);
+        let e = prepare(dir.path(), &s).unwrap_err().to_string();
+        assert!(
+            e.contains("inverse dynamics") && e.contains("id.sto"),
+            "{e}"
+        );
+    }
+}

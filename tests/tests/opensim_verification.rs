@@ -336,3 +336,68 @@ fn reads_the_shipped_marker_files() {
     .unwrap();
     assert_eq!((j.time.len(), j.markers.len()), (515, 40));
 }
+
+mod emg_assisted {
+    use super::*;
+    use msfe::io::ceinms::read_ceinms_subject;
+    use msfe::ms::emg_assisted::{
+        self as emg, AssistMode, CalibrationSettings, EmgSubject, HybridWeights,
+    };
+
+    fn knee(subject: &EmgSubject, d: &std::path::Path) -> emg::TrackingStats {
+        let model = msfe::io::osim::read_osim(&subject.model_file).unwrap();
+        let t = emg::prepare_trial(
+            &model,
+            subject,
+            &d.join("ceinms-rt-lowerlimbmodel/data/walk45"),
+            19.0,
+            24.0,
+            &[],
+        )
+        .unwrap();
+        let run = emg::assist(subject, &t, AssistMode::Hybrid, HybridWeights::default()).unwrap();
+        let k = t.dofs.iter().position(|x| x == "knee_angle_r").unwrap();
+        emg::tracking(&run.moment[k], &t.id[k][t.preroll..])
+    }
+
+    /// Calibrate the shipped CEINMS subject on walk36 and run the EMG-assisted solver on
+    /// walk45, which calibration never saw.
+    #[test]
+    fn calibrated_on_walk36_tracks_unseen_walk45() {
+        let Some(d) = refdata() else { return };
+        let c = d.join("ceinms-rt-lowerlimbmodel");
+        let xml = read_ceinms_subject(&c.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml"))
+            .unwrap();
+        let base = EmgSubject::from_ceinms(&c.join("model/gait2392.osim"), &xml);
+        let model = msfe::io::osim::read_osim(&base.model_file).unwrap();
+        let dofs: Vec<String> = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let walk36 =
+            emg::prepare_trial(&model, &base, &c.join("data/walk36"), 19.0, 24.0, &dofs).unwrap();
+        let settings = CalibrationSettings {
+            iterations: 20000,
+            ..Default::default()
+        };
+        let calibrated = emg::calibrate(&base, &[walk36], &settings).unwrap();
+        let rec = calibrated.calibration.clone().unwrap();
+        println!(
+            "calibration on walk36: cost {:.3} -> {:.3} ({} evaluations)",
+            rec.cost_before, rec.cost_after, rec.evaluations
+        );
+        assert!(rec.cost_after < rec.cost_before);
+        let after = knee(&calibrated, &d);
+        let before = knee(&base, &d);
+        println!("walk45 knee moment: calibrated R² {:.3}, RMSE {:.1} N·m of peak {:.1}; uncalibrated R² {:.3}, RMSE {:.1}", after.r2, after.rmse, after.peak, before.r2, before.rmse);
+        // The bounds: R² ≥ 0.9 and RMSE ≤ 10 % of the peak inverse-dynamics moment.
+        assert!(
+            after.r2 >= 0.9 && after.rmse <= 0.1 * after.peak,
+            "{after:?}"
+        );
+        assert!(
+            after.rmse < before.rmse,
+            "calibrated {after:?} vs uncalibrated {before:?}"
+        );
+    }
+}

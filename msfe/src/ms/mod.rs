@@ -1,6 +1,8 @@
 //! The musculoskeletal model.
 
+pub mod activation;
 pub mod coordinate_limit_force;
+pub mod emg_assisted;
 pub mod filter;
 pub mod function;
 pub mod inverse_dynamics;

@@ -21,6 +21,7 @@
 //! ```
 
 pub mod de_groote_2016;
+pub mod lloyd_besier_2003;
 pub mod millard_2012;
 pub mod pennation;
 pub mod smooth_segmented;
