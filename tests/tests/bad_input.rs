@@ -179,6 +179,29 @@ mod emg {
     }
 
     #[test]
+    fn raw_emg_is_processed_and_normalised() {
+        let dir = tempfile::tempdir().unwrap();
+        trial(dir.path(), 201, "0.2", true);
+        fs::remove_file(dir.path().join("emgFilt.sto")).unwrap();
+        // 1 kHz raw EMG: a 120 Hz carrier whose amplitude ramps with time.
+        let mut csv = String::from("time,vl,bf\n");
+        for i in 0..2001 {
+            let t = i as f64 * 1e-3;
+            let c = (std::f64::consts::TAU * 120.0 * t).sin();
+            csv.push_str(&format!("{t},{},{}\n", (0.2 + 0.4 * t) * c, 0.1 * c));
+        }
+        fs::write(dir.path().join("emg.csv"), csv).unwrap();
+        let s = subject(dir.path(), SUBJECT);
+        let t = prepare(dir.path(), &s).unwrap();
+        let e = t.excitation[0].as_ref().unwrap();
+        // Normalised to the trial's peak (reached at the end, 1.8 s of 2): close to but below 1
+        // within the window, and rising with the amplitude.
+        let peak = e.iter().fold(0.0f64, |a, b| a.max(*b));
+        assert!(peak > 0.85 && peak <= 1.0 + 1e-12, "{peak}");
+        assert!(e[t.preroll] < e[e.len() - 1]);
+    }
+
+    #[test]
     fn a_channel_mapped_to_no_muscle_is_refused() {
         let bad = SUBJECT.replace(
             "<Channel><name>bf</name><muscleSequence>hamstrings</muscleSequence>",

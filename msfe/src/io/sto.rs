@@ -232,6 +232,84 @@ pub fn parse_sto(path: &Path, text: &str) -> Result<Table> {
     Ok(table)
 }
 
+/// Reads a comma-separated table whose first row holds the labels (`time` first).
+pub fn parse_csv(path: &Path, text: &str) -> Result<Table> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines.next().ok_or_else(|| MsfeError::Parse {
+        path: path.to_path_buf(),
+        line: 1,
+        message: "empty file".into(),
+    })?;
+    let all: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
+    if !all.first().is_some_and(|t| t.eq_ignore_ascii_case("time")) {
+        return Err(MsfeError::Parse {
+            path: path.to_path_buf(),
+            line: 1,
+            message: "first column label must be 'time'".into(),
+        });
+    }
+    let mut table = Table::new(
+        path.file_stem().and_then(|s| s.to_str()).unwrap_or("table"),
+        all[1..].to_vec(),
+    );
+    table.path = path.to_path_buf();
+    for (k, l) in lines {
+        let vals: Vec<&str> = l.split(',').collect();
+        if vals.len() != all.len() {
+            return Err(MsfeError::Parse {
+                path: path.to_path_buf(),
+                line: k + 1,
+                message: format!("{} values, but {} column labels", vals.len(), all.len()),
+            });
+        }
+        let mut row = Vec::with_capacity(vals.len());
+        for (c, v) in vals.iter().enumerate() {
+            let x = crate::io::xml::parse_real(v).ok_or_else(|| MsfeError::Parse {
+                path: path.to_path_buf(),
+                line: k + 1,
+                message: format!(
+                    "column '{}': expected a number, found '{}'",
+                    all[c],
+                    v.trim()
+                ),
+            })?;
+            if !x.is_finite() {
+                return Err(MsfeError::NotFinite {
+                    path: path.to_path_buf(),
+                    line: k + 1,
+                    column: all[c].clone(),
+                });
+            }
+            row.push(x);
+        }
+        table.push_row(row[0], &row[1..]);
+    }
+    if table.nrows() == 0 {
+        return Err(MsfeError::Parse {
+            path: path.to_path_buf(),
+            line: 2,
+            message: "no data rows".into(),
+        });
+    }
+    Ok(table)
+}
+
+/// Reads a `.sto`, `.mot` or `.csv` table by its extension.
+pub fn read_table(path: &Path) -> Result<Table> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+    {
+        let text = std::fs::read_to_string(path).map_err(|e| MsfeError::io(path, e))?;
+        parse_csv(path, &text)
+    } else {
+        read_sto(path)
+    }
+}
+
 /// Formats a table in OpenSim's storage layout with `precision` decimals.
 pub fn format_sto(table: &Table, precision: usize) -> String {
     let mut s = String::new();
@@ -311,6 +389,17 @@ mod tests {
         let short = SAMPLE.replace("\t-4.0", "");
         assert!(parse_sto(Path::new("x.mot"), &short).is_err());
         assert!(parse_sto(Path::new("x.mot"), "no header\n1 2\n").is_err());
+    }
+
+    #[test]
+    fn reads_csv() {
+        let t = parse_csv(Path::new("e.csv"), "time,a,b\n0,1,2\n0.1,3,4\n").unwrap();
+        assert_eq!(t.labels, vec!["a", "b"]);
+        assert!((t.columns[1][1] - 4.0).abs() < 1e-15);
+        let e = parse_csv(Path::new("e.csv"), "time,a\n0,x\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("e.csv:2") && e.contains("'a'"), "{e}");
     }
 
     #[test]

@@ -29,12 +29,13 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::activation::{ActivationParams, LloydBesier2003};
+use super::emg::{envelopes, normalise, EmgProcessing};
 use super::model::{CoordId, Model};
 use super::motion::{AccelerationMethod, Motion, MotionSettings};
 use super::muscle::lloyd_besier_2003::{LloydBesier2003Mtu, LloydCurves, LloydMtuParams};
 use super::muscle_analysis::PathEvaluator;
 use crate::io::ceinms::{CeinmsMuscle, CeinmsMuscleDefault, CeinmsSubject, MuscleGroup};
-use crate::io::sto::{read_sto, Table};
+use crate::io::sto::{read_sto, read_table, Table};
 use crate::{MsfeError, Result};
 
 /// Version of the subject file layout.
@@ -176,7 +177,8 @@ fn find_file(dir: &Path, names: &[&str], what: &'static str) -> Result<PathBuf> 
         path: dir.to_path_buf(),
         what,
         name: names.join(" or "),
-        context: " (a trial folder holds ik.sto, id.sto and emgFilt.sto)".into(),
+        context: " (a trial folder holds ik.sto, id.sto and emgFilt.sto or raw emg.sto/.mot/.csv)"
+            .into(),
     })
 }
 
@@ -187,8 +189,9 @@ pub const NEGATIVE_EMG_TOLERANCE: f64 = 0.01;
 /// Seconds of data before t0 used to warm the activation filter, when the data has them.
 pub const PREROLL_S: f64 = 0.3;
 
-/// Reads and prepares a trial folder (`ik.sto`/`ik.mot`, `id.sto`, `emgFilt.sto`) for the
-/// muscles of `dofs`, between `t0` and `t1`.
+/// Reads and prepares a trial folder (`ik.sto`/`ik.mot`, `id.sto`, and `emgFilt.sto` with
+/// processed envelopes or `emg.sto`/`emg.mot`/`emg.csv` with raw EMG) for the muscles of
+/// `dofs`, between `t0` and `t1`.
 pub fn prepare_trial(
     model: &Model,
     subject: &EmgSubject,
@@ -203,11 +206,21 @@ pub fn prepare_trial(
         &["id.sto", "inverse_dynamics.sto"],
         "inverse dynamics file",
     )?)?;
-    let emg = read_sto(&find_file(
-        dir,
-        &["emgFilt.sto", "emg.sto", "emg.mot"],
-        "EMG file",
-    )?)?;
+    let emg = match find_file(dir, &["emgFilt.sto"], "EMG envelope file") {
+        // Processed envelopes are taken as they are.
+        Ok(p) => read_sto(&p)?,
+        // Raw EMG is processed with the default settings and normalised to its peak.
+        Err(_) => {
+            let raw = read_table(&find_file(
+                dir,
+                &["emgFilt.sto", "emg.sto", "emg.mot", "emg.csv"],
+                "EMG file",
+            )?)?;
+            let mut env = vec![envelopes(&raw, &EmgProcessing::default())?];
+            normalise(&mut env, None)?;
+            env.remove(0)
+        }
+    };
     let dofs: Vec<String> = if dofs.is_empty() {
         subject.dofs.iter().map(|d| d.name.clone()).collect()
     } else {

@@ -2,6 +2,7 @@
 
 pub mod activation;
 pub mod coordinate_limit_force;
+pub mod emg;
 pub mod emg_assisted;
 pub mod filter;
 pub mod function;
