@@ -194,10 +194,10 @@ mod emg {
         let s = subject(dir.path(), SUBJECT);
         let t = prepare(dir.path(), &s).unwrap();
         let e = t.excitation[0].as_ref().unwrap();
-        // Normalised to the trial's peak (reached at the end, 1.8 s of 2): close to but below 1
-        // within the window, and rising with the amplitude.
+        // Normalised to the record's peak (its last samples): within the window, which ends at
+        // 1.8 s, the amplitude reaches 0.92 of it, less the envelope filter's lag.
         let peak = e.iter().fold(0.0f64, |a, b| a.max(*b));
-        assert!(peak > 0.85 && peak <= 1.0 + 1e-12, "{peak}");
+        assert!(peak > 0.75 && peak < 0.95, "{peak}");
         assert!(e[t.preroll] < e[e.len() - 1]);
     }
 
