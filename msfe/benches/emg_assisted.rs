@@ -1,0 +1,50 @@
+//! EMG-assisted solver on the CEINMS example (`KNEEPLAN_REFDATA`): one EMG-driven run of a
+//! 5 s walking trial (one calibration cost evaluation) and the hybrid solver over the same
+//! trial (501 frames, 11 muscles; divide by 501 for the time per frame). Each checks its
+//! answer.
+
+use std::path::PathBuf;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use msfe::io::ceinms::read_ceinms_subject;
+use msfe::ms::emg_assisted::{self as emg, AssistMode, EmgSubject, HybridWeights};
+
+fn refdata() -> Option<PathBuf> {
+    let p = std::env::var_os("KNEEPLAN_REFDATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+    p.is_dir().then_some(p)
+}
+
+fn bench(c: &mut Criterion) {
+    let Some(d) = refdata() else {
+        eprintln!("reference data not found: set KNEEPLAN_REFDATA");
+        return;
+    };
+    let dir = d.join("ceinms-rt-lowerlimbmodel");
+    let xml = read_ceinms_subject(&dir.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml")).expect("subject");
+    let subject = EmgSubject::from_ceinms(&dir.join("model/gait2392.osim"), &xml);
+    let model = msfe::io::osim::read_osim(&subject.model_file).expect("model");
+    let trial = emg::prepare_trial(&model, &subject, &dir.join("data/walk45"), 19.0, 24.0, &[]).expect("trial");
+    c.bench_function("emg_driven_walk45_5s", |b| {
+        b.iter(|| {
+            let run = emg::emg_driven(&subject, &trial).expect("run");
+            assert!(run.moment.iter().all(|m| m.iter().all(|v| v.is_finite())));
+            run
+        })
+    });
+    c.bench_function("hybrid_walk45_501_frames", |b| {
+        b.iter(|| {
+            let run = emg::assist(&subject, &trial, AssistMode::Hybrid, HybridWeights::default()).expect("run");
+            assert!(run.activation.iter().flatten().all(|a| (-1e-6..=1.0 + 1e-6).contains(a)));
+            run
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(10);
+    targets = bench
+}
+criterion_main!(benches);
