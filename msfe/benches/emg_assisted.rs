@@ -22,10 +22,12 @@ fn bench(c: &mut Criterion) {
         return;
     };
     let dir = d.join("ceinms-rt-lowerlimbmodel");
-    let xml = read_ceinms_subject(&dir.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml")).expect("subject");
+    let xml = read_ceinms_subject(&dir.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml"))
+        .expect("subject");
     let subject = EmgSubject::from_ceinms(&dir.join("model/gait2392.osim"), &xml);
     let model = msfe::io::osim::read_osim(&subject.model_file).expect("model");
-    let trial = emg::prepare_trial(&model, &subject, &dir.join("data/walk45"), 19.0, 24.0, &[]).expect("trial");
+    let trial = emg::prepare_trial(&model, &subject, &dir.join("data/walk45"), 19.0, 24.0, &[])
+        .expect("trial");
     c.bench_function("emg_driven_walk45_5s", |b| {
         b.iter(|| {
             let run = emg::emg_driven(&subject, &trial).expect("run");
@@ -35,8 +37,18 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("hybrid_walk45_501_frames", |b| {
         b.iter(|| {
-            let run = emg::assist(&subject, &trial, AssistMode::Hybrid, HybridWeights::default()).expect("run");
-            assert!(run.activation.iter().flatten().all(|a| (-1e-6..=1.0 + 1e-6).contains(a)));
+            let run = emg::assist(
+                &subject,
+                &trial,
+                AssistMode::Hybrid,
+                HybridWeights::default(),
+            )
+            .expect("run");
+            assert!(run
+                .activation
+                .iter()
+                .flatten()
+                .all(|a| (-1e-6..=1.0 + 1e-6).contains(a)));
             run
         })
     });

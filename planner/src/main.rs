@@ -126,6 +126,9 @@ enum MsVerb {
         /// hybrid (default), emg-driven or static-optimization.
         #[arg(long, default_value = "hybrid")]
         mode: String,
+        /// Tendon model: stiff or elastic (default: the subject's).
+        #[arg(long)]
+        tendon: Option<String>,
         /// Hybrid weights α (moments), β (activations), γ (EMG tracking).
         #[arg(long)]
         alpha: Option<f64>,
@@ -392,13 +395,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
             t1,
             dofs,
             mode,
+            tendon,
             alpha,
             beta,
             gamma,
             out,
             json,
         }) => {
-            let subject = load_subject(&subject)?;
+            let mut subject = load_subject(&subject)?;
+            match tendon.as_deref() {
+                None => {}
+                Some("stiff") => {
+                    subject.tendon = msfe::ms::muscle::lloyd_besier_2003::TendonModel::Stiff
+                }
+                Some("elastic") => {
+                    subject.tendon = msfe::ms::muscle::lloyd_besier_2003::TendonModel::Elastic
+                }
+                Some(other) => bail!("unknown --tendon '{other}' (stiff or elastic)"),
+            }
             let model = msfe::io::osim::read_osim(&subject.model_file)?;
             let prepared = emg::prepare_trial(&model, &subject, &trial, t0, t1, &dofs)?;
             let mode = match mode.as_str() {

@@ -399,5 +399,15 @@ mod emg_assisted {
             after.rmse < before.rmse,
             "calibrated {after:?} vs uncalibrated {before:?}"
         );
+        // The same subject with elastic tendons (static equilibrium per frame) meets the
+        // bounds too.
+        let mut elastic = calibrated.clone();
+        elastic.tendon = msfe::ms::muscle::lloyd_besier_2003::TendonModel::Elastic;
+        let e = knee(&elastic, &d);
+        println!(
+            "walk45 knee moment, elastic tendons: R² {:.3}, RMSE {:.1} N·m",
+            e.r2, e.rmse
+        );
+        assert!(e.r2 >= 0.9 && e.rmse <= 0.1 * e.peak, "{e:?}");
     }
 }

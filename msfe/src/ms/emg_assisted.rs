@@ -16,7 +16,9 @@
 //! * The hybrid solver adjusts activations, not excitations, so each frame is a convex QP;
 //!   the active force is linearised at the EMG-driven activation, where the optimal fibre
 //!   length is taken (CEINMS anneals excitations through the activation dynamics).
-//! * Tendons are stiff ([`crate::ms::muscle::lloyd_besier_2003`]).
+//! * Tendons are stiff by default; elastic tendons are solved in static equilibrium per
+//!   frame ([`crate::ms::muscle::lloyd_besier_2003`]), and the hybrid solver then uses the
+//!   force's tangent in activation.
 //! * Calibration moves the tendon slack length by a factor k ∈ [0.85, 1.15] and the optimal
 //!   fibre length by the opposite amount, so that l_opt + l_ts is kept.
 
@@ -32,7 +34,9 @@ use super::activation::{ActivationParams, LloydBesier2003};
 use super::emg::{envelopes, normalise, EmgProcessing};
 use super::model::{CoordId, Model};
 use super::motion::{AccelerationMethod, Motion, MotionSettings};
-use super::muscle::lloyd_besier_2003::{LloydBesier2003Mtu, LloydCurves, LloydMtuParams};
+use super::muscle::lloyd_besier_2003::{
+    LloydBesier2003Mtu, LloydCurves, LloydForce, LloydMtuParams, TendonModel,
+};
 use super::muscle_analysis::PathEvaluator;
 use crate::io::ceinms::{CeinmsMuscle, CeinmsMuscleDefault, CeinmsSubject, MuscleGroup};
 use crate::io::sto::{read_sto, read_table, Table};
@@ -67,6 +71,10 @@ pub struct EmgSubject {
     pub channels: Vec<MuscleGroup>,
     /// Electromechanical delay [s], shared by all muscles. Default 0.01, bounds [0, 0.2].
     pub delay_s: f64,
+    /// Stiff (default) or elastic tendons. Calibrate with stiff tendons: each elastic
+    /// evaluation solves an equilibrium per muscle and frame.
+    #[serde(default)]
+    pub tendon: TendonModel,
     pub calibration: Option<CalibrationRecord>,
 }
 
@@ -80,6 +88,7 @@ impl EmgSubject {
             dofs: s.dofs.clone(),
             channels: s.channels.clone(),
             delay_s: ActivationParams::default().delay_s,
+            tendon: TendonModel::Stiff,
             calibration: None,
         }
     }
@@ -478,9 +487,25 @@ fn forces_and_moments(
     for (m, name) in trial.muscles.iter().enumerate() {
         let p = EmgSubject::mtu(subject.muscle(name)?);
         for t in 0..nt {
-            let f =
-                LloydBesier2003Mtu::force(&p, curves, act[m][t], trial.lmt[m][t], trial.vmt[m][t]);
-            force[m][t] = act[m][t] * f.per_activation + f.passive;
+            force[m][t] = match subject.tendon {
+                TendonModel::Stiff => {
+                    let f = LloydBesier2003Mtu::force(
+                        &p,
+                        curves,
+                        act[m][t],
+                        trial.lmt[m][t],
+                        trial.vmt[m][t],
+                    );
+                    act[m][t] * f.per_activation + f.passive
+                }
+                TendonModel::Elastic => LloydBesier2003Mtu::force_elastic(
+                    &p,
+                    curves,
+                    act[m][t],
+                    trial.lmt[m][t],
+                    trial.vmt[m][t],
+                ),
+            };
         }
     }
     let moment = (0..trial.dofs.len())
@@ -633,9 +658,10 @@ pub fn assist(
         .map(|k| {
             let t = k + p;
             let a_ref: Vec<f64> = (0..nm).map(|m| driven.activation[m][k]).collect();
-            let f: Vec<_> = (0..nm)
+            let f: Vec<LloydForce> = (0..nm)
                 .map(|m| {
-                    LloydBesier2003Mtu::force(
+                    unit_force(
+                        subject.tendon,
                         &params[m],
                         &curves,
                         a_ref[m],
@@ -686,6 +712,34 @@ pub fn assist(
         force: force.iter().map(|f| score(f, p)).collect(),
         moment: moment.iter().map(|m| score(m, p)).collect(),
     })
+}
+
+/// The force of a unit as F ≈ a·F_act + F_pass around `a_ref`: exact for a stiff tendon at
+/// the reference's optimal length; for an elastic tendon the tangent at `a_ref` by central
+/// differences (step 1e-4).
+fn unit_force(
+    tendon: TendonModel,
+    p: &LloydMtuParams,
+    c: &LloydCurves,
+    a_ref: f64,
+    lmt: f64,
+    vmt: f64,
+) -> LloydForce {
+    match tendon {
+        TendonModel::Stiff => LloydBesier2003Mtu::force(p, c, a_ref, lmt, vmt),
+        TendonModel::Elastic => {
+            let h = 1e-4;
+            let (lo, hi) = ((a_ref - h).max(0.0), (a_ref + h).min(1.0));
+            let slope = (LloydBesier2003Mtu::force_elastic(p, c, hi, lmt, vmt)
+                - LloydBesier2003Mtu::force_elastic(p, c, lo, lmt, vmt))
+                / (hi - lo);
+            let f = LloydBesier2003Mtu::force_elastic(p, c, a_ref, lmt, vmt);
+            LloydForce {
+                per_activation: slope,
+                passive: f - slope * a_ref,
+            }
+        }
+    }
 }
 
 /// min α‖A a − b‖² + β‖a‖² + γ Σ_{targets} (a − â)² over 0 ≤ a ≤ 1.
