@@ -1,6 +1,7 @@
 //! Readers and writers of OpenSim files. No physics here: the readers turn files into the
 //! plain data types of [`crate::ms`].
 
+pub mod c3d;
 pub mod ceinms;
 pub mod external_loads;
 pub mod osim;

@@ -222,7 +222,7 @@ pub fn prepare_trial(
         Err(_) => {
             let raw = read_table(&find_file(
                 dir,
-                &["emgFilt.sto", "emg.sto", "emg.mot", "emg.csv"],
+                &["emgFilt.sto", "emg.sto", "emg.mot", "emg.csv", "emg.c3d"],
                 "EMG file",
             )?)?;
             let mut env = vec![envelopes(&raw, &EmgProcessing::default())?];
