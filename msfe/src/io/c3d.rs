@@ -18,9 +18,9 @@ pub fn read_c3d_analog(path: &Path) -> Result<Table> {
     };
     // The parser is defensive but third-party: a panic on a malformed file becomes an error.
     let owned = path.to_path_buf();
-    let c3d = std::panic::catch_unwind(move || C3d::load_path(owned))
+    let c3d = std::panic::catch_unwind(move || C3d::load_path(owned).map_err(|e| format!("{e:?}")))
         .map_err(|_| bad("not a readable C3D file (the parser failed)".into()))?
-        .map_err(|e| bad(format!("not a readable C3D file: {e:?}")))?;
+        .map_err(|e| bad(format!("not a readable C3D file: {e}")))?;
     from_c3d(path, &c3d)
 }
 
