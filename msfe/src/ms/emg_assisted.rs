@@ -483,31 +483,29 @@ fn forces_and_moments(
     act: &[Vec<f64>],
 ) -> Result<(Series, Series)> {
     let nt = trial.time.len();
-    let mut force = vec![vec![0.0; nt]; trial.muscles.len()];
-    for (m, name) in trial.muscles.iter().enumerate() {
-        let p = EmgSubject::mtu(subject.muscle(name)?);
-        for t in 0..nt {
-            force[m][t] = match subject.tendon {
-                TendonModel::Stiff => {
-                    let f = LloydBesier2003Mtu::force(
-                        &p,
-                        curves,
-                        act[m][t],
-                        trial.lmt[m][t],
-                        trial.vmt[m][t],
-                    );
-                    act[m][t] * f.per_activation + f.passive
-                }
-                TendonModel::Elastic => LloydBesier2003Mtu::force_elastic(
-                    &p,
-                    curves,
-                    act[m][t],
-                    trial.lmt[m][t],
-                    trial.vmt[m][t],
-                ),
-            };
-        }
-    }
+    // Muscles in parallel: each one's forces over the trial.
+    let force = trial
+        .muscles
+        .par_iter()
+        .enumerate()
+        .map(|(m, name)| {
+            let p = EmgSubject::mtu(subject.muscle(name)?);
+            Ok((0..nt)
+                .map(|t| {
+                    let (a, l, v) = (act[m][t], trial.lmt[m][t], trial.vmt[m][t]);
+                    match subject.tendon {
+                        TendonModel::Stiff => {
+                            let f = LloydBesier2003Mtu::force(&p, curves, a, l, v);
+                            a * f.per_activation + f.passive
+                        }
+                        TendonModel::Elastic => {
+                            LloydBesier2003Mtu::force_elastic(&p, curves, a, l, v)
+                        }
+                    }
+                })
+                .collect())
+        })
+        .collect::<Result<Series>>()?;
     let moment = (0..trial.dofs.len())
         .map(|d| {
             (0..nt)
