@@ -324,6 +324,16 @@ pub fn prepare_trial(
         .map(|i| CoordId(i as u32))
         .filter(|&c| !model.is_dependent(c))
         .collect();
+    // Row of each degree of freedom among the independent coordinates.
+    let dof_rows: Vec<usize> = dof_ids
+        .iter()
+        .zip(&dofs)
+        .map(|(d, name)| {
+            independent.iter().position(|c| c == d).ok_or_else(|| {
+                MsfeError::Invalid(format!("degree of freedom '{name}' is set by a constraint; track its independent coordinate"))
+            })
+        })
+        .collect::<Result<_>>()?;
     let nm = muscles.len();
     let per_frame: Vec<(Vec<f64>, Vec<Vec<f64>>)> = rows
         .par_iter()
@@ -343,10 +353,7 @@ pub fn prepare_trial(
                             .sum::<f64>()
                     })
                     .collect();
-                let dof_arms: Vec<Vec<f64>> = dof_ids
-                    .iter()
-                    .map(|d| arms[independent.iter().position(|c| c == d).unwrap_or(0)].clone())
-                    .collect();
+                let dof_arms: Vec<Vec<f64>> = dof_rows.iter().map(|&k| arms[k].clone()).collect();
                 (
                     l.into_iter().zip(v).flat_map(|(a, b)| [a, b]).collect(),
                     dof_arms,
