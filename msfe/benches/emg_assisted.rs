@@ -1,13 +1,15 @@
 //! EMG-assisted solver on the CEINMS example (`KNEEPLAN_REFDATA`): one EMG-driven run of a
-//! 5 s walking trial (one calibration cost evaluation) and the hybrid solver over the same
-//! trial (501 frames, 11 muscles; divide by 501 for the time per frame). Each checks its
-//! answer.
+//! 5 s walking trial (one calibration cost evaluation), a short calibration, and the hybrid
+//! solver over the same trial (501 frames, 11 muscles; divide by 501 for the time per
+//! frame). Each checks its answer.
 
 use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use msfe::io::ceinms::read_ceinms_subject;
-use msfe::ms::emg_assisted::{self as emg, AssistMode, EmgSubject, HybridWeights};
+use msfe::ms::emg_assisted::{
+    self as emg, AssistMode, CalibrationSettings, EmgSubject, HybridWeights,
+};
 
 fn refdata() -> Option<PathBuf> {
     let p = std::env::var_os("KNEEPLAN_REFDATA")
@@ -33,6 +35,21 @@ fn bench(c: &mut Criterion) {
             let run = emg::emg_driven(&subject, &trial).expect("run");
             assert!(run.moment.iter().all(|m| m.iter().all(|v| v.is_finite())));
             run
+        })
+    });
+    // Calibration cost grows linearly with the annealing steps: 1000 here; the CLI default
+    // of 30000 takes about 15 s.
+    let settings = CalibrationSettings {
+        iterations: 1000,
+        ..Default::default()
+    };
+    c.bench_function("calibration_walk45_1000_steps", |b| {
+        b.iter(|| {
+            let s = emg::calibrate(&subject, std::slice::from_ref(&trial), &settings)
+                .expect("calibration");
+            let r = s.calibration.clone().expect("record");
+            assert!(r.cost_after <= r.cost_before);
+            s
         })
     });
     c.bench_function("hybrid_walk45_501_frames", |b| {

@@ -52,7 +52,8 @@ pub struct CalibrationRecord {
     pub t0: f64,
     pub t1: f64,
     pub dofs: Vec<String>,
-    /// Cost (mean over the degrees of freedom of 1 − R² of the moments) before and after.
+    /// Cost (mean over the degrees of freedom of 1 − R² of the moments) at the start (the
+    /// subject's parameters brought within the calibration bounds) and after.
     pub cost_before: f64,
     pub cost_after: f64,
     pub evaluations: u64,
@@ -968,7 +969,7 @@ pub fn calibrate(
         upper,
         rng: std::sync::Mutex::new(rand::rngs::StdRng::seed_from_u64(settings.seed)),
     };
-    let cost_before = problem.evaluate(&problem.subject_vector_of(subject, &x0));
+    let cost_before = problem.evaluate(&x0);
     let solver = SimulatedAnnealing::new_with_rng(
         settings.initial_temperature,
         rand::rngs::StdRng::seed_from_u64(settings.seed ^ 0x9e37),
@@ -1005,20 +1006,6 @@ pub fn calibrate(
         evaluations,
     });
     Ok(out)
-}
-
-impl CalibrationProblem<'_> {
-    /// The subject's own starting values (before clamping to the bounds), for the
-    /// "before" cost.
-    fn subject_vector_of(&self, s: &EmgSubject, clamped: &[f64]) -> Vec<f64> {
-        let mut x = clamped.to_vec();
-        for (k, name) in self.muscles.iter().enumerate() {
-            if let Ok(m) = s.muscle(name) {
-                x[2 * k] = m.strength_coefficient;
-            }
-        }
-        x
-    }
 }
 
 /// Writes a run as OpenSim storage tables: (suffix, table).
