@@ -297,16 +297,12 @@ pub fn prepare_trial(
     let midx: Vec<usize> = muscles
         .iter()
         .map(|n| {
-            model
-                .muscles
-                .iter()
-                .position(|m| &m.name == n)
-                .ok_or_else(|| MsfeError::NotFound {
-                    path: PathBuf::from(&subject.model_file),
-                    what: "muscle",
-                    name: n.clone(),
-                    context: " (the subject names it; the model has no such muscle)".into(),
-                })
+            model.muscle_index(n).ok_or_else(|| MsfeError::NotFound {
+                path: PathBuf::from(&subject.model_file),
+                what: "muscle",
+                name: n.clone(),
+                context: " (the subject names it; the model has no such muscle)".into(),
+            })
         })
         .collect::<Result<_>>()?;
     sub.muscles = midx.iter().map(|&i| model.muscles[i].clone()).collect();

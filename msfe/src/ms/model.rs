@@ -275,6 +275,10 @@ impl Model {
             .map(|i| BodyId(i as u32))
     }
 
+    pub fn muscle_index(&self, name: &str) -> Option<usize> {
+        self.muscles.iter().position(|m| m.name == name)
+    }
+
     pub fn coord_id(&self, name: &str) -> Option<CoordId> {
         self.coordinates
             .iter()

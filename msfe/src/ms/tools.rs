@@ -270,16 +270,12 @@ pub fn muscle_analysis(
         muscles
             .iter()
             .map(|n| {
-                model
-                    .muscles
-                    .iter()
-                    .position(|m| &m.name == n)
-                    .ok_or_else(|| MsfeError::NotFound {
-                        path: PathBuf::from(&model.name),
-                        what: "muscle",
-                        name: n.clone(),
-                        context: " (in the muscle list)".into(),
-                    })
+                model.muscle_index(n).ok_or_else(|| MsfeError::NotFound {
+                    path: PathBuf::from(&model.name),
+                    what: "muscle",
+                    name: n.clone(),
+                    context: " (in the muscle list)".into(),
+                })
             })
             .collect::<Result<_>>()?
     };
