@@ -1,1 +1,14 @@
-//! atlas: filled by later issues (see DESIGN.md).
+//! atlas: the knee geometry library.
+//!
+//! * [`mesh`]: triangle meshes with their measures (area, enclosed volume, bounds) and the
+//!   checks every imported surface passes (manifold edges, consistent outward orientation,
+//!   plausible units).
+//! * [`io`]: STL and PLY readers (ASCII and binary), and a VTK `.vtp` writer so that every
+//!   mesh opens in ParaView.
+
+pub mod error;
+pub mod io;
+pub mod mesh;
+
+pub use error::{AtlasError, Result};
+pub use mesh::TriMesh;

@@ -1,0 +1,29 @@
+//! Mesh files: STL and PLY in, VTK PolyData (`.vtp`) out.
+
+pub mod ply;
+pub mod stl;
+pub mod vtp;
+
+use std::path::Path;
+
+use crate::mesh::{TriMesh, Units};
+use crate::{AtlasError, Result};
+
+/// Reads a mesh by its extension (`.stl`, `.ply`), converting from `units` to metres.
+pub fn read_mesh(path: &Path, units: Units) -> Result<TriMesh> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let raw = match ext.as_deref() {
+        Some("stl") => stl::read_stl(path)?,
+        Some("ply") => ply::read_ply(path)?,
+        _ => {
+            return Err(AtlasError::format(
+                path,
+                "unknown mesh format (expected .stl or .ply)",
+            ))
+        }
+    };
+    Ok(raw.scaled(units.to_metres()))
+}
