@@ -6,7 +6,10 @@
 //! * [`io`]: STL and PLY readers (ASCII and binary), and a VTK `.vtp` writer so that every
 //!   mesh opens in ParaView.
 
+pub mod dimensions;
+pub mod entry;
 pub mod error;
+pub mod import;
 pub mod io;
 pub mod mesh;
 

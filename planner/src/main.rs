@@ -36,6 +36,9 @@ enum Noun {
     /// Musculoskeletal analyses (OpenSim-compatible inputs and outputs).
     #[command(subcommand)]
     Ms(MsVerb),
+    /// The atlas of knee geometries.
+    #[command(subcommand)]
+    Atlas(AtlasVerb),
     /// Run the built-in demonstration trial on the embedded generic model and write a report.
     Demo {
         /// Output folder.
@@ -44,6 +47,51 @@ enum Noun {
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum AtlasVerb {
+    /// Build an atlas from knee sources (each recognised by its content).
+    #[command(
+        after_help = "Example:\n  kneeplan atlas build --from data/atlas/clouthier2019_ssm --out atlas/"
+    )]
+    Build {
+        #[arg(long, required = true)]
+        from: Vec<PathBuf>,
+        /// Extra mesh search folders (for sources that name their meshes).
+        #[arg(long)]
+        geometry: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// List the entries of an atlas with their dimensions.
+    #[command(after_help = "Example:\n  kneeplan atlas list atlas/ --json")]
+    List {
+        atlas: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Select and scale the nearest entry for a subject's dimensions (TOML, names as in `list`).
+    #[command(after_help = "Example:\n  kneeplan atlas select atlas/ --dims dims.toml --json")]
+    Select {
+        atlas: PathBuf,
+        #[arg(long)]
+        dims: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write an entry's meshes as VTK .vtp files (for ParaView).
+    #[command(
+        after_help = "Example:\n  kneeplan atlas export atlas/ clouthier2019_S001 --vtp out/"
+    )]
+    Export {
+        atlas: PathBuf,
+        entry: String,
+        #[arg(long)]
+        vtp: PathBuf,
     },
 }
 
@@ -293,6 +341,7 @@ fn write_all(
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Noun::Demo { out, json } => demo::run(&out, json),
+        Noun::Atlas(verb) => atlas_cmd(verb),
         Noun::Ms(MsVerb::Analyze {
             trial,
             muscles,
@@ -515,6 +564,112 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 ExitCode::from(3)
             })
+        }
+    }
+}
+
+fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
+    use atlas::dimensions::Side;
+    use atlas::entry::{read_index, select, write_entry, write_index, AtlasIndex, SCHEMA_VERSION};
+    use rayon::prelude::*;
+    match verb {
+        AtlasVerb::Build {
+            from,
+            geometry: _,
+            out,
+            json,
+        } => {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut index = AtlasIndex {
+                schema_version: SCHEMA_VERSION,
+                entries: Vec::new(),
+            };
+            for src in &from {
+                if atlas::import::clouthier_2019::recognise(src) {
+                    let knees = atlas::import::clouthier_2019::knees(src)?;
+                    let source = format!("Clouthier 2019 shape model ({})", src.display());
+                    let entries: Vec<_> = knees
+                        .par_iter()
+                        .map(|(id, meshes)| write_entry(&out, id, Side::Right, &source, meshes))
+                        .collect::<atlas::Result<Vec<_>>>()?;
+                    index.entries.extend(entries);
+                } else {
+                    bail!(
+                        "{}: not a knee source kneeplan can import yet (recognised: Clouthier 2019 shape-model sets; OpenSim-JAM models and label maps are not supported yet)",
+                        src.display()
+                    );
+                }
+            }
+            index.entries.sort_by(|a, b| a.id.cmp(&b.id));
+            let p = write_index(&out, &index)?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"atlas": p.display().to_string(), "entries": index.entries.len()})
+                );
+            } else {
+                println!("indexed {} knees in {}", index.entries.len(), p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        AtlasVerb::List { atlas, json } => {
+            let index = read_index(&atlas)?;
+            if json {
+                let entries: Vec<_> = index
+                    .entries
+                    .iter()
+                    .map(|e| serde_json::json!({"id": e.id, "source": e.source, "side": e.side, "structures": e.structures.keys().collect::<Vec<_>>(), "dimensions": e.dimensions}))
+                    .collect();
+                println!("{}", serde_json::json!({"entries": entries}));
+            } else {
+                for e in &index.entries {
+                    let d: Vec<String> = e
+                        .dimensions
+                        .iter()
+                        .map(|(k, v)| format!("{k}={v:.1}"))
+                        .collect();
+                    println!("{}  {}", e.id, d.join(" "));
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        AtlasVerb::Select { atlas, dims, json } => {
+            let index = read_index(&atlas)?;
+            let text = std::fs::read_to_string(&dims)
+                .with_context(|| format!("reading {}", dims.display()))?;
+            let subject: atlas::dimensions::Dimensions =
+                toml::from_str(&text).with_context(|| {
+                    format!(
+                        "{}: expected `name = value` dimensions in mm",
+                        dims.display()
+                    )
+                })?;
+            let sel = select(&index, &subject, &Default::default())?;
+            if json {
+                println!("{}", serde_json::to_string(&sel)?);
+            } else {
+                println!(
+                    "{} (distance {:.3}, scale {:.3} {:.3} {:.3})",
+                    sel.entry, sel.distance, sel.scale[0], sel.scale[1], sel.scale[2]
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        AtlasVerb::Export { atlas, entry, vtp } => {
+            let index = read_index(&atlas)?;
+            let e = index
+                .entries
+                .iter()
+                .find(|e| e.id == entry)
+                .with_context(|| format!("no entry '{entry}' in {}", atlas.display()))?;
+            std::fs::create_dir_all(&vtp)?;
+            for (name, file) in &e.structures {
+                let m = atlas::io::read_mesh(&atlas.join(&e.id).join(file), atlas::mesh::Units::M)?;
+                let p = vtp.join(format!("{}_{name}.vtp", e.id));
+                atlas::io::vtp::write_vtp(&p, &m, &[])?;
+                println!("wrote {}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
         }
     }
 }

@@ -49,3 +49,43 @@ fn shape_model_ply_meshes_read_in_millimetres() {
     }
     assert!(n >= 120, "{n} meshes");
 }
+
+#[test]
+fn shape_model_knees_index_and_select_themselves() {
+    use atlas::dimensions::Side;
+    use atlas::entry::{read_index, select, write_entry, write_index, AtlasIndex, SCHEMA_VERSION};
+    let Some(d) = refdata() else { return };
+    let set = d.join("atlas/clouthier2019_ssm");
+    assert!(atlas::import::clouthier_2019::recognise(&set));
+    let knees = atlas::import::clouthier_2019::knees(&set).unwrap();
+    // 30 knees and the mean knee.
+    assert_eq!(knees.len(), 31);
+    let dir = tempfile::tempdir().unwrap();
+    let mut index = AtlasIndex {
+        schema_version: SCHEMA_VERSION,
+        entries: Vec::new(),
+    };
+    for (id, meshes) in &knees {
+        // write_entry measures and checks every dimension against its plausible range.
+        index
+            .entries
+            .push(write_entry(dir.path(), id, Side::Right, "test", meshes).unwrap());
+    }
+    write_index(dir.path(), &index).unwrap();
+    let index = read_index(dir.path()).unwrap();
+    for e in &index.entries {
+        let sel = select(&index, &e.dimensions, &Default::default()).unwrap();
+        assert_eq!(sel.entry, e.id);
+        assert!(sel.distance < 1e-9);
+    }
+    let w: Vec<f64> = index
+        .entries
+        .iter()
+        .map(|e| e.dimensions[atlas::dimensions::TIBIAL_WIDTH])
+        .collect();
+    println!(
+        "tibial plateau widths {:.1}–{:.1} mm",
+        w.iter().cloned().fold(f64::INFINITY, f64::min),
+        w.iter().cloned().fold(0.0, f64::max)
+    );
+}

@@ -1,0 +1,230 @@
+//! Knee dimensions measured from the cartilage surfaces, in the knee's anatomical frame
+//! (x lateral for a right knee, y anterior, z superior; a left knee is mirrored in x).
+//!
+//! * Tibial plateau: mediolateral width = extent of the tibial cartilage along x; medial and
+//!   lateral anteroposterior depths = extents along y of the cartilage on each side of the
+//!   mid-plane between the two plateau centroids.
+//! * Femoral condyles: mediolateral width = extent of the femoral cartilage along x below its
+//!   centroid (the condyles, without the trochlea above); medial and lateral depths likewise
+//!   per side along y.
+//! * Mean cartilage thickness: mean distance from each cartilage vertex to the nearest bone
+//!   vertex (the sheets are articular surfaces, the bone lies beneath).
+
+use std::collections::BTreeMap;
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::mesh::TriMesh;
+use crate::{AtlasError, Result};
+
+/// Which knee.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    Right,
+    Left,
+}
+
+/// Named dimensions [mm], by the names users give in `--dims` files.
+pub type Dimensions = BTreeMap<String, f64>;
+
+/// Dimension names.
+pub const TIBIAL_WIDTH: &str = "tibial_plateau_width_mm";
+pub const TIBIAL_MEDIAL_AP: &str = "tibial_medial_ap_mm";
+pub const TIBIAL_LATERAL_AP: &str = "tibial_lateral_ap_mm";
+pub const FEMORAL_WIDTH: &str = "femoral_condyle_width_mm";
+pub const FEMORAL_MEDIAL_AP: &str = "femoral_medial_ap_mm";
+pub const FEMORAL_LATERAL_AP: &str = "femoral_lateral_ap_mm";
+pub const TIBIAL_THICKNESS: &str = "tibial_cartilage_thickness_mm";
+pub const FEMORAL_THICKNESS: &str = "femoral_cartilage_thickness_mm";
+
+fn lateral_sign(side: Side) -> f64 {
+    match side {
+        Side::Right => 1.0,
+        Side::Left => -1.0,
+    }
+}
+
+fn extent(points: &[Vector3<f64>], axis: usize) -> f64 {
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+            (l.min(p[axis]), h.max(p[axis]))
+        });
+    (hi - lo).max(0.0)
+}
+
+fn centroid(points: &[Vector3<f64>]) -> Vector3<f64> {
+    points.iter().sum::<Vector3<f64>>() / points.len().max(1) as f64
+}
+
+/// Splits points into (medial, lateral) at x = `mid` for the given side.
+fn split(points: &[Vector3<f64>], mid: f64, side: Side) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let s = lateral_sign(side);
+    points.iter().partition(|p| s * (p.x - mid) < 0.0)
+}
+
+/// Mean distance [m] from each vertex of `sheet` to the nearest vertex of `bone`.
+pub fn mean_nearest_distance(sheet: &TriMesh, bone: &TriMesh) -> f64 {
+    let n = sheet.vertices.len().max(1) as f64;
+    sheet
+        .vertices
+        .iter()
+        .map(|p| {
+            bone.vertices
+                .iter()
+                .map(|q| (p - q).norm_squared())
+                .fold(f64::INFINITY, f64::min)
+                .sqrt()
+        })
+        .sum::<f64>()
+        / n
+}
+
+/// Tibial plateau dimensions [mm] from the tibial cartilage (and thickness when the bone is
+/// given).
+pub fn tibial(cartilage: &TriMesh, bone: Option<&TriMesh>, side: Side) -> Result<Dimensions> {
+    let v = &cartilage.vertices;
+    if v.len() < 10 {
+        return Err(AtlasError::BadMesh {
+            name: "tibial cartilage".into(),
+            message: "too few vertices to measure".into(),
+        });
+    }
+    let mid = centroid(v).x;
+    let (med, lat) = split(v, mid, side);
+    if med.is_empty() || lat.is_empty() {
+        return Err(AtlasError::BadMesh {
+            name: "tibial cartilage".into(),
+            message: "does not span both plateaus".into(),
+        });
+    }
+    // Mid-plane between the plateau centroids.
+    let mid = 0.5 * (centroid(&med).x + centroid(&lat).x);
+    let (med, lat) = split(v, mid, side);
+    let mut d = Dimensions::new();
+    d.insert(TIBIAL_WIDTH.into(), 1e3 * extent(v, 0));
+    d.insert(TIBIAL_MEDIAL_AP.into(), 1e3 * extent(&med, 1));
+    d.insert(TIBIAL_LATERAL_AP.into(), 1e3 * extent(&lat, 1));
+    if let Some(b) = bone {
+        d.insert(
+            TIBIAL_THICKNESS.into(),
+            1e3 * mean_nearest_distance(cartilage, b),
+        );
+    }
+    Ok(d)
+}
+
+/// Femoral condyle dimensions [mm] from the femoral cartilage.
+pub fn femoral(cartilage: &TriMesh, bone: Option<&TriMesh>, side: Side) -> Result<Dimensions> {
+    let c = centroid(&cartilage.vertices);
+    let condyles: Vec<Vector3<f64>> = cartilage
+        .vertices
+        .iter()
+        .filter(|p| p.z < c.z)
+        .copied()
+        .collect();
+    if condyles.len() < 10 {
+        return Err(AtlasError::BadMesh {
+            name: "femoral cartilage".into(),
+            message: "too few condylar vertices to measure".into(),
+        });
+    }
+    let mid = centroid(&condyles).x;
+    let (med, lat) = split(&condyles, mid, side);
+    let mut d = Dimensions::new();
+    d.insert(FEMORAL_WIDTH.into(), 1e3 * extent(&condyles, 0));
+    d.insert(FEMORAL_MEDIAL_AP.into(), 1e3 * extent(&med, 1));
+    d.insert(FEMORAL_LATERAL_AP.into(), 1e3 * extent(&lat, 1));
+    if let Some(b) = bone {
+        d.insert(
+            FEMORAL_THICKNESS.into(),
+            1e3 * mean_nearest_distance(cartilage, b),
+        );
+    }
+    Ok(d)
+}
+
+/// Plausible ranges [mm] of adult knee dimensions, for import checks: wide brackets around
+/// typical adult values (plateau width about 70–80 mm, condylar width about 70–85 mm,
+/// cartilage 1–3 mm). They catch unit and frame mistakes; they are not yet tied to a cited
+/// morphometric survey.
+pub fn physiological_range(name: &str) -> Option<(f64, f64)> {
+    Some(match name {
+        TIBIAL_WIDTH => (60.0, 90.0),
+        TIBIAL_MEDIAL_AP | TIBIAL_LATERAL_AP => (30.0, 60.0),
+        FEMORAL_WIDTH => (55.0, 95.0),
+        FEMORAL_MEDIAL_AP | FEMORAL_LATERAL_AP => (35.0, 75.0),
+        TIBIAL_THICKNESS | FEMORAL_THICKNESS => (0.5, 5.0),
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two flat rectangular "plateaus" of the given size, side by side along x.
+    fn plateaus(w_each: f64, gap: f64, ap_med: f64, ap_lat: f64) -> TriMesh {
+        let mut m = TriMesh::default();
+        let mut add = |x0: f64, ap: f64| {
+            let n = 6;
+            let base = m.vertices.len() as u32;
+            for i in 0..n {
+                for j in 0..n {
+                    m.vertices.push(Vector3::new(
+                        x0 + w_each * i as f64 / (n - 1) as f64,
+                        ap * j as f64 / (n - 1) as f64,
+                        0.0,
+                    ));
+                }
+            }
+            for i in 0..n - 1 {
+                for j in 0..n - 1 {
+                    let a = base + (i * n + j) as u32;
+                    m.triangles.push([a, a + n as u32, a + 1]);
+                }
+            }
+        };
+        // Right knee: medial at −x.
+        add(-w_each - gap / 2.0, ap_med);
+        add(gap / 2.0, ap_lat);
+        m
+    }
+
+    #[test]
+    fn plateau_dimensions_of_two_rectangles() {
+        let m = plateaus(0.03, 0.01, 0.05, 0.045);
+        let d = tibial(&m, None, Side::Right).unwrap();
+        // Exact extents of the sampled rectangles (round-off only).
+        assert!((d[TIBIAL_WIDTH] - 70.0).abs() < 1e-9);
+        assert!(
+            (d[TIBIAL_MEDIAL_AP] - 50.0).abs() < 1e-9 && (d[TIBIAL_LATERAL_AP] - 45.0).abs() < 1e-9
+        );
+        // A left knee mirrors medial and lateral.
+        let l = tibial(&m, None, Side::Left).unwrap();
+        assert!((l[TIBIAL_MEDIAL_AP] - 45.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn thickness_is_the_distance_to_the_bone_beneath() {
+        let m = plateaus(0.03, 0.01, 0.05, 0.05);
+        let mut bone = m.clone();
+        for v in bone.vertices.iter_mut() {
+            v.z -= 0.002;
+        }
+        let d = tibial(&m, Some(&bone), Side::Right).unwrap();
+        assert!((d[TIBIAL_THICKNESS] - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn too_small_surfaces_are_refused() {
+        let m = TriMesh {
+            vertices: vec![Vector3::zeros(); 3],
+            triangles: vec![[0, 1, 2]],
+        };
+        assert!(tibial(&m, None, Side::Right).is_err());
+        assert!(femoral(&m, None, Side::Right).is_err());
+    }
+}

@@ -1,0 +1,3 @@
+//! Importers that turn knee-geometry sources into atlas entries.
+
+pub mod clouthier_2019;
