@@ -127,6 +127,19 @@ pub fn write_index(atlas: &Path, index: &AtlasIndex) -> Result<PathBuf> {
     Ok(p)
 }
 
+/// A mesh scaled by `scale` along the anatomical axes about the point `about` [m].
+pub fn scale_mesh(mesh: &TriMesh, scale: [f64; 3], about: &nalgebra::Vector3<f64>) -> TriMesh {
+    let s = nalgebra::Vector3::from(scale);
+    TriMesh {
+        vertices: mesh
+            .vertices
+            .iter()
+            .map(|v| about + (v - about).component_mul(&s))
+            .collect(),
+        triangles: mesh.triangles.clone(),
+    }
+}
+
 /// Result of a selection.
 #[derive(Clone, Debug, Serialize)]
 pub struct Selection {
@@ -278,6 +291,17 @@ mod tests {
         let again = select(&index, &own, &BTreeMap::new()).unwrap();
         assert_eq!(again.entry, "b");
         assert!(again.distance.abs() < 1e-12);
+    }
+
+    #[test]
+    fn scaling_about_a_point() {
+        let b = crate::mesh::unit_box(nalgebra::Vector3::new(1.0, 1.0, 1.0));
+        let c = nalgebra::Vector3::new(0.5, 0.5, 0.5);
+        let s = scale_mesh(&b, [2.0, 1.0, 0.5], &c);
+        // Volume scales by the product of the factors; the centre stays.
+        assert!((s.signed_volume() - 1.0).abs() < 1e-12);
+        let (lo, hi) = s.bounds();
+        assert!(((lo + hi) / 2.0 - c).norm() < 1e-12 && (hi.x - lo.x - 2.0).abs() < 1e-12);
     }
 
     #[test]
