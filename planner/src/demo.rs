@@ -153,12 +153,12 @@ pub fn run(out: &Path, json: bool) -> Result<ExitCode> {
     let _ = write!(html, "</table><p>kneeplan {} · inputs: embedded generic_knee.osim, knee flexion 90° → 0° → 90° over 4 s (knee_angle 0 = shank hanging).</p></body></html>", env!("CARGO_PKG_VERSION"));
     write_atomic(&out.join("report.html"), html.as_bytes())?;
     if json {
-        println!(
+        crate::say!(
             "{}",
             serde_json::json!({"report": out.join("report.html").display().to_string(), "frames": run.frames.len(), "failed_frames": failures.len(), "peak_force_n": peak.iter().map(|(m, f)| (m.clone(), *f)).collect::<std::collections::BTreeMap<_, _>>()})
         );
     } else {
-        println!("wrote {}", out.join("report.html").display());
+        crate::say!("wrote {}", out.join("report.html").display());
     }
     Ok(if failures.is_empty() {
         ExitCode::SUCCESS

@@ -14,6 +14,18 @@ use msfe::ms::emg_assisted as emg;
 use msfe::ms::static_optimization::SoSettings;
 use msfe::ms::tools::{self, result_path, TrialFiles};
 
+/// Prints a line to standard output; a closed pipe (`kneeplan … | head`) ends the process
+/// quietly instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if writeln!(std::io::stdout().lock(), $($arg)*).is_err() {
+            std::process::exit(0);
+        }
+    }};
+}
+pub(crate) use say;
+
 mod demo;
 
 /// kneeplan: knee rehabilitation planning from musculoskeletal and cartilage physics.
@@ -425,15 +437,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
             )?;
             let rec = calibrated.calibration.clone();
             if json {
-                println!(
+                say!(
                     "{}",
                     serde_json::json!({"subject": out.display().to_string(), "ceinms_xml": xml.display().to_string(), "calibration": rec})
                 );
             } else {
                 if let Some(r) = rec {
-                    println!("calibration cost (mean 1 - R² of the moments): {:.4} -> {:.4} in {} evaluations", r.cost_before, r.cost_after, r.evaluations);
+                    say!("calibration cost (mean 1 - R² of the moments): {:.4} -> {:.4} in {} evaluations", r.cost_before, r.cost_after, r.evaluations);
                 }
-                println!("wrote {} and {}", out.display(), xml.display());
+                say!("wrote {} and {}", out.display(), xml.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -486,10 +498,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 written.push(p);
             }
             if json {
-                println!("{}", tracking_json(&prepared, &run));
+                say!("{}", tracking_json(&prepared, &run));
             } else {
                 for p in &written {
-                    println!("wrote {}", p.display());
+                    say!("wrote {}", p.display());
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -603,12 +615,12 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
             index.entries.sort_by(|a, b| a.id.cmp(&b.id));
             let p = write_index(&out, &index)?;
             if json {
-                println!(
+                say!(
                     "{}",
                     serde_json::json!({"atlas": p.display().to_string(), "entries": index.entries.len()})
                 );
             } else {
-                println!("indexed {} knees in {}", index.entries.len(), p.display());
+                say!("indexed {} knees in {}", index.entries.len(), p.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -620,7 +632,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                     .iter()
                     .map(|e| serde_json::json!({"id": e.id, "source": e.source, "side": e.side, "structures": e.structures.keys().collect::<Vec<_>>(), "dimensions": e.dimensions}))
                     .collect();
-                println!("{}", serde_json::json!({"entries": entries}));
+                say!("{}", serde_json::json!({"entries": entries}));
             } else {
                 for e in &index.entries {
                     let d: Vec<String> = e
@@ -628,7 +640,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                         .iter()
                         .map(|(k, v)| format!("{k}={v:.1}"))
                         .collect();
-                    println!("{}  {}", e.id, d.join(" "));
+                    say!("{}  {}", e.id, d.join(" "));
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -646,11 +658,15 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                 })?;
             let sel = select(&index, &subject, &Default::default())?;
             if json {
-                println!("{}", serde_json::to_string(&sel)?);
+                say!("{}", serde_json::to_string(&sel)?);
             } else {
-                println!(
+                say!(
                     "{} (distance {:.3}, scale {:.3} {:.3} {:.3})",
-                    sel.entry, sel.distance, sel.scale[0], sel.scale[1], sel.scale[2]
+                    sel.entry,
+                    sel.distance,
+                    sel.scale[0],
+                    sel.scale[1],
+                    sel.scale[2]
                 );
             }
             Ok(ExitCode::SUCCESS)
@@ -667,7 +683,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                 let m = atlas::io::read_mesh(&atlas.join(&e.id).join(file), atlas::mesh::Units::M)?;
                 let p = vtp.join(format!("{}_{name}.vtp", e.id));
                 atlas::io::vtp::write_vtp(&p, &m, &[])?;
-                println!("wrote {}", p.display());
+                say!("wrote {}", p.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -726,10 +742,10 @@ fn report(json: bool, written: &[PathBuf], failures: &[(f64, String, f64)]) -> R
             "written": written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
             "failed_frames": failures.iter().map(|(t, s, r)| serde_json::json!({"time": t, "status": s, "residual": r})).collect::<Vec<_>>(),
         });
-        println!("{v}");
+        say!("{v}");
     } else {
         for p in written {
-            println!("wrote {}", p.display());
+            say!("wrote {}", p.display());
         }
     }
     Ok(ExitCode::SUCCESS)
