@@ -65,21 +65,54 @@ fn split(points: &[Vector3<f64>], mid: f64, side: Side) -> (Vec<Vector3<f64>>, V
     points.iter().partition(|p| s * (p.x - mid) < 0.0)
 }
 
-/// Mean distance [m] from each vertex of `sheet` to the nearest vertex of `bone`.
+/// Mean distance [m] from each vertex of `sheet` to the nearest vertex of `bone`, through a
+/// uniform grid of 2 mm cells over the bone (searched outwards until the nearest is certain).
 pub fn mean_nearest_distance(sheet: &TriMesh, bone: &TriMesh) -> f64 {
-    let n = sheet.vertices.len().max(1) as f64;
-    sheet
-        .vertices
-        .iter()
-        .map(|p| {
-            bone.vertices
-                .iter()
-                .map(|q| (p - q).norm_squared())
-                .fold(f64::INFINITY, f64::min)
-                .sqrt()
-        })
-        .sum::<f64>()
-        / n
+    use std::collections::HashMap;
+    const CELL: f64 = 0.002;
+    if bone.vertices.is_empty() || sheet.vertices.is_empty() {
+        return f64::NAN;
+    }
+    let key = |p: &Vector3<f64>| {
+        (
+            (p.x / CELL).floor() as i64,
+            (p.y / CELL).floor() as i64,
+            (p.z / CELL).floor() as i64,
+        )
+    };
+    let mut grid: HashMap<(i64, i64, i64), Vec<usize>> = HashMap::new();
+    for (i, q) in bone.vertices.iter().enumerate() {
+        grid.entry(key(q)).or_default().push(i);
+    }
+    let nearest = |p: &Vector3<f64>| -> f64 {
+        let (cx, cy, cz) = key(p);
+        let mut best = f64::INFINITY;
+        for r in 0i64.. {
+            // Every point outside the rings searched so far is at least (r − 1)·CELL away.
+            if best.is_finite() && ((r - 1) as f64) * CELL > best {
+                break;
+            }
+            if r > 500 {
+                break;
+            }
+            for dx in -r..=r {
+                for dy in -r..=r {
+                    for dz in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                            continue;
+                        }
+                        if let Some(v) = grid.get(&(cx + dx, cy + dy, cz + dz)) {
+                            for &i in v {
+                                best = best.min((p - bone.vertices[i]).norm());
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best
+    };
+    sheet.vertices.iter().map(nearest).sum::<f64>() / sheet.vertices.len() as f64
 }
 
 /// Tibial plateau dimensions [mm] from the tibial cartilage (and thickness when the bone is

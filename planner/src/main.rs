@@ -605,9 +605,24 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                         .map(|(id, meshes)| write_entry(&out, id, Side::Right, &source, meshes))
                         .collect::<atlas::Result<Vec<_>>>()?;
                     index.entries.extend(entries);
+                } else if let Some(nrrd) = atlas::import::label_map::find(src) {
+                    let meshes = atlas::import::label_map::structures(&nrrd, Side::Right)?;
+                    let id = format!(
+                        "labelmap_{}",
+                        src.file_name()
+                            .map(|s| s.to_string_lossy().to_string())
+                            .unwrap_or_default()
+                    );
+                    index.entries.push(write_entry(
+                        &out,
+                        &id,
+                        Side::Right,
+                        &format!("segmented label map ({})", nrrd.display()),
+                        &meshes,
+                    )?);
                 } else {
                     bail!(
-                        "{}: not a knee source kneeplan can import yet (recognised: Clouthier 2019 shape-model sets; OpenSim-JAM models and label maps are not supported yet)",
+                        "{}: not a knee source kneeplan can import yet (recognised: Clouthier 2019 shape-model sets, segmented NRRD label maps; OpenSim-JAM models are not supported yet)",
                         src.display()
                     );
                 }

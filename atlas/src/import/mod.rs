@@ -1,3 +1,4 @@
 //! Importers that turn knee-geometry sources into atlas entries.
 
 pub mod clouthier_2019;
+pub mod label_map;

@@ -1,5 +1,6 @@
 //! Mesh files: STL and PLY in, VTK PolyData (`.vtp`) out.
 
+pub mod nrrd;
 pub mod ply;
 pub mod stl;
 pub mod vtp;
