@@ -587,7 +587,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
     match verb {
         AtlasVerb::Build {
             from,
-            geometry: _,
+            geometry,
             out,
             json,
         } => {
@@ -605,6 +605,22 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                         .map(|(id, meshes)| write_entry(&out, id, Side::Right, &source, meshes))
                         .collect::<atlas::Result<Vec<_>>>()?;
                     index.entries.extend(entries);
+                } else if let Some(model) = msfe::io::jam::find_model(src) {
+                    let meshes = msfe::io::jam::structures(&model, &geometry, Side::Right)?;
+                    let id = format!(
+                        "jam_{}",
+                        model
+                            .file_stem()
+                            .map(|s| s.to_string_lossy().to_string())
+                            .unwrap_or_default()
+                    );
+                    index.entries.push(write_entry(
+                        &out,
+                        &id,
+                        Side::Right,
+                        &format!("OpenSim-JAM model ({})", model.display()),
+                        &meshes,
+                    )?);
                 } else if let Some(nrrd) = atlas::import::label_map::find(src) {
                     let meshes = atlas::import::label_map::structures(&nrrd, Side::Right)?;
                     let id = format!(
@@ -622,7 +638,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
                     )?);
                 } else {
                     bail!(
-                        "{}: not a knee source kneeplan can import yet (recognised: Clouthier 2019 shape-model sets, segmented NRRD label maps; OpenSim-JAM models are not supported yet)",
+                        "{}: not a knee source kneeplan can import yet (recognised: OpenSim-JAM model folders, Clouthier 2019 shape-model sets, segmented NRRD label maps)",
                         src.display()
                     );
                 }

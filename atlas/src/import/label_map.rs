@@ -82,7 +82,12 @@ pub fn structures(path: &Path, side: Side) -> Result<BTreeMap<String, TriMesh>> 
             if e.misoriented > 0 || e.non_manifold * 1000 > 3 * m.triangles.len() {
                 return Err(AtlasError::BadMesh {
                     name: name.to_string(),
-                    message: format!("{} non-manifold and {} misoriented edges in {} triangles", e.non_manifold, e.misoriented, m.triangles.len()),
+                    message: format!(
+                        "{} non-manifold and {} misoriented edges in {} triangles",
+                        e.non_manifold,
+                        e.misoriented,
+                        m.triangles.len()
+                    ),
                 });
             }
             out.insert(name.to_string(), m);

@@ -54,6 +54,17 @@ pub fn read_osim(path: &Path) -> Result<Model> {
 
 /// Parses `.osim` text; `path` names the file in errors.
 pub fn parse_osim(path: &Path, text: &str) -> Result<Model> {
+    parse_osim_with(path, text, false)
+}
+
+/// Reads an `.osim` file for its geometry only: forces kneeplan does not model (ligaments,
+/// contact) are skipped instead of refused. Bodies, joints and coordinates are read fully.
+pub fn read_osim_geometry(path: &Path) -> Result<Model> {
+    let text = xml::read_to_string(path)?;
+    parse_osim_with(path, &text, true)
+}
+
+fn parse_osim_with(path: &Path, text: &str, skip_unknown_forces: bool) -> Result<Model> {
     let doc = xml::parse(path, text)?;
     let f = XmlFile::new(path, &doc);
     let root = doc.root_element();
@@ -63,6 +74,7 @@ pub fn parse_osim(path: &Path, text: &str) -> Result<Model> {
         child(root, "Model").ok_or_else(|| f.err(root, "no <Model> element"))?
     };
     let mut r = Reader::new(&f);
+    r.skip_unknown_forces = skip_unknown_forces;
     r.read_model(model_node)
 }
 
@@ -116,6 +128,8 @@ struct RawJoint<'a> {
 
 struct Reader<'f, 'a> {
     f: &'f XmlFile<'a>,
+    /// Skip forces the reader does not model instead of refusing them (geometry import).
+    skip_unknown_forces: bool,
     bodies: HashMap<String, BodyId>,
     coords: HashMap<String, CoordId>,
     wraps: HashMap<String, (BodyId, usize)>,
@@ -140,6 +154,7 @@ impl<'f, 'a> Reader<'f, 'a> {
     fn new(f: &'f XmlFile<'a>) -> Self {
         Reader {
             f,
+            skip_unknown_forces: false,
             bodies: HashMap::new(),
             coords: HashMap::new(),
             wraps: HashMap::new(),
@@ -1059,7 +1074,7 @@ impl<'f, 'a> Reader<'f, 'a> {
                     viscosity: f.f64_or(n, "viscosity", 0.0)?,
                 });
             }
-            _ if off => {}
+            _ if off || self.skip_unknown_forces => {}
             _ => return Err(f.unsupported(n)),
         }
         Ok(())
