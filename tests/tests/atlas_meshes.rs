@@ -172,3 +172,51 @@ fn leave_one_out_over_the_shape_model_knees() {
     // shape model's knees once placed.
     assert!(a < 3.0 && m < 3.0, "{a} {m}");
 }
+
+/// The Lenhart 2015 JAM knee and the segmented MRI knee import, with dimensions in their
+/// plausible ranges (checked by `measure`) and the structures they have.
+#[test]
+fn jam_and_label_map_knees_import() {
+    use atlas::dimensions::{Side, TIBIAL_WIDTH};
+    use atlas::entry::measure;
+    let Some(d) = refdata() else { return };
+    let jam = d.join("jam-resources/models/knee_healthy/lenhart2015");
+    let model = msfe::io::jam::find_model(&jam).unwrap();
+    let geometry = [
+        jam.join("Geometry"),
+        d.join("opensim-jam-tutorial-mbblomquist/lenhart2015/Geometry-original-frame"),
+    ];
+    let knee = msfe::io::jam::structures(&model, &geometry, Side::Right).unwrap();
+    for s in [
+        "femur",
+        "tibia",
+        "patella",
+        "femoral_cartilage",
+        "tibial_cartilage",
+        "patellar_cartilage",
+    ] {
+        assert!(knee.contains_key(s), "JAM knee lacks {s}");
+    }
+    let dims = measure(&knee, Side::Right).unwrap();
+    println!("Lenhart 2015: {dims:?}");
+    // Without the second geometry folder the femoral meshes are missing, and the error names them.
+    let e = msfe::io::jam::structures(&model, &geometry[..1], Side::Right)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("femur-cartilage.stl") || e.contains("femur-bone.stl"),
+        "{e}"
+    );
+
+    let mri = d.join("atlas/pymskt_knee/knee1_SAG_3D_DESS");
+    let nrrd = atlas::import::label_map::find(&mri).unwrap();
+    let knee = atlas::import::label_map::structures(&nrrd, Side::Right).unwrap();
+    assert!(knee.contains_key("medial_meniscus") && knee.contains_key("lateral_meniscus"));
+    // The tibia's label holds 101.4 cm³ of voxels (atlas/PROVENANCE.md); its surface encloses
+    // that within 3 % (half a voxel of smoothing over the surface).
+    let v = knee["tibia"].signed_volume() * 1e6;
+    assert!((v / 101.4 - 1.0).abs() < 0.03, "{v} cm³");
+    let dims = measure(&knee, Side::Right).unwrap();
+    println!("label-map knee: {dims:?}");
+    assert!(dims[TIBIAL_WIDTH] > 55.0);
+}
