@@ -12,6 +12,7 @@ pub mod error;
 pub mod import;
 pub mod io;
 pub mod mesh;
+pub mod regions;
 pub mod surface;
 
 pub use error::{AtlasError, Result};

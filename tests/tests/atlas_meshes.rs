@@ -199,6 +199,25 @@ fn jam_and_label_map_knees_import() {
     }
     let dims = measure(&knee, Side::Right).unwrap();
     println!("Lenhart 2015: {dims:?}");
+    // The default regions partition each cartilage surface: their areas sum to its area.
+    let scheme = atlas::regions::RegionScheme::default_scheme();
+    for s in [
+        "tibial_cartilage",
+        "femoral_cartilage",
+        "patellar_cartilage",
+    ] {
+        let areas = scheme.areas(s, &knee[s], Side::Right);
+        let total: f64 = areas.iter().map(|a| a.1).sum();
+        // Summation order only: relative 1e-12.
+        assert!((total / knee[s].area() - 1.0).abs() < 1e-12, "{s}");
+        println!(
+            "{s} regions (cm²): {:?}",
+            areas
+                .iter()
+                .map(|(n, a)| format!("{n} {:.2}", a * 1e4))
+                .collect::<Vec<_>>()
+        );
+    }
     // Without the second geometry folder the femoral meshes are missing, and the error names them.
     let e = msfe::io::jam::structures(&model, &geometry[..1], Side::Right)
         .unwrap_err()
