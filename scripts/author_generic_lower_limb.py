@@ -191,8 +191,8 @@ ILIOPSOAS_CYLINDER_RADIUS = 0.032
 # The patella's centre at rest, relative to the knee centre, as atlas::parametric's default
 # knee places it (its patella_centre landmark minus its femoral_pole; the test
 # the_patella_rests_where_the_parametric_knee_places_it of tests/tests/generic_knee.rs checks
-# these numbers against the generated knee): 51.9 mm anterior, 4.7 mm superior, 3.6 mm lateral.
-PATELLA_IN_KNEE = np.array([0.0519, 0.0047, 0.0036])
+# these numbers against the generated knee): 52.1 mm anterior, 4.6 mm superior, 3.6 mm lateral.
+PATELLA_IN_KNEE = np.array([0.0521, 0.0046, 0.0036])
 # The quadriceps tendon inserts on the patella's base (superior pole: Gray's Anatomy, 41st
 # ed.), half the patellar height above its centre: 34.4 mm / 2 (Iranpour F et al. 2008, mean
 # patellar height of Caucasian knees, the parametric knee's default).

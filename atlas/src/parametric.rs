@@ -119,8 +119,10 @@ const RIDGE_ROUND: f64 = 6.0;
 /// edge.
 const M_OUTER: f64 = 2.0;
 const M_INNER: f64 = 2.0;
-/// Accepted femoral AP depth error [mm].
-const FEMORAL_AP_TOLERANCE: f64 = 2e-3;
+/// Accepted femoral AP depth error [mm]: far below the 0.3–0.5 mm voxels of the MR images
+/// such depths come from. The fixed-point iteration can cycle within a few micrometres of a
+/// step in the measured depth, so 2 µm failed some knees of the population spread.
+const FEMORAL_AP_TOLERANCE: f64 = 1e-2;
 /// Largest mean flank slope of the eminence (height over half width) [-].
 const EMINENCE_SLOPE: f64 = 1.2;
 /// Depth of the added rows below the centroid [mm].
@@ -814,7 +816,7 @@ fn solve_offset(
             [(m0[1] - m[1]) / E, (m1[1] - m[1]) / E],
         ];
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
-        let mut step = if det.abs() > 1e-12 {
+        let step = if det.abs() > 1e-12 {
             [
                 (j[1][1] * r[0] - j[0][1] * r[1]) / det,
                 (j[0][0] * r[1] - j[1][0] * r[0]) / det,
@@ -823,20 +825,27 @@ fn solve_offset(
             r
         };
         // The map is close to the identity: a long step means a near-singular Jacobian.
-        for k in 0..2 {
-            step[k] = step[k].clamp(-max_step[k], max_step[k]);
-        }
+        // Where the bone's blends leave a kink the difference Jacobian can point the wrong
+        // way; the map is then taken as the identity (a fixed-point step) instead.
         let mut improved = false;
-        for _ in 0..12 {
-            let b = [a[0] + step[0], a[1] + step[1]];
-            let (qb, mb) = map(b)?;
-            if norm(res(mb)) < norm(r) {
-                (a, q, m) = (b, qb, mb);
-                r = res(m);
-                improved = true;
+        for mut step in [step, r] {
+            for k in 0..2 {
+                step[k] = step[k].clamp(-max_step[k], max_step[k]);
+            }
+            for _ in 0..12 {
+                let b = [a[0] + step[0], a[1] + step[1]];
+                let (qb, mb) = map(b)?;
+                if norm(res(mb)) < norm(r) {
+                    (a, q, m) = (b, qb, mb);
+                    r = res(m);
+                    improved = true;
+                    break;
+                }
+                step = [0.5 * step[0], 0.5 * step[1]];
+            }
+            if improved {
                 break;
             }
-            step = [0.5 * step[0], 0.5 * step[1]];
         }
         if !improved {
             break;

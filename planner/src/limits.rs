@@ -736,9 +736,13 @@ mod tests {
             "{}",
             f.reason
         );
-        // Every other metric keeps its cited upper limit.
-        let limited = l.iter().filter(|x| x.upper.is_some()).count();
-        assert_eq!(limited, METRICS.len() - 1);
+        // Every other metric but fluid pressure keeps its cited upper limit.
+        let open: Vec<&str> = l
+            .iter()
+            .filter(|x| x.upper.is_none())
+            .map(|x| x.metric.as_str())
+            .collect();
+        assert_eq!(open, ["max_fibril_strain", "fluid_pressure_mpa"]);
         // A fibril strain far above any earlier default (0.08) bounds nothing: the margin is
         // set by the limited metrics (shear 0.16 of 0.32).
         let e = evaluation(
@@ -774,19 +778,19 @@ mod tests {
 
     #[test]
     fn a_metric_with_only_a_lower_target_parses_resolves_and_is_assessed() {
-        // Fluid pressure with its lower target but no upper limit.
-        let text = DEFAULT_LIMITS.replacen(
-            "upper = 12.0\nupper_source = \"typical value: fluid pressure is not itself",
-            "no_upper_reason = \"test: fluid pressure is not itself",
-            1,
-        );
-        assert_ne!(text, DEFAULT_LIMITS);
-        let t = LimitsTable::parse(&text, Path::new("lower-only.toml")).unwrap();
+        // Fluid pressure, by default: its lower target but no upper limit.
+        let t = LimitsTable::embedded().unwrap();
         let rs = regions(&["tibial_medial_central"]);
         let l = t.resolve(&rs, &PatientLimits::default()).unwrap();
         let f = get(&l, "tibial_medial_central", "fluid_pressure_mpa");
         assert!(f.upper.is_none() && f.lower == Some(0.5), "{f:?}");
-        assert!(f.reason.contains("no upper limit: test") && f.reason.contains("lower: "));
+        assert!(
+            f.reason
+                .contains("no upper limit: fluid pressure is not a damage criterion")
+                && f.reason.contains("lower: "),
+            "{}",
+            f.reason
+        );
         // 1.5 MPa fluid pressure: 3 × its target, no upper ratio; the margin comes from
         // contact pressure, 20 of 25 MPa.
         let e = evaluation(

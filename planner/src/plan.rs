@@ -25,7 +25,8 @@
 //!                     "surrogate_error", "evaluations": [hash] } ],
 //!   "ranking": [ { "rank", "exercise", "dose", "stimulus", "risk", "score", "reason" } ],
 //!   "routine": { "items": [ { "exercise", "dose", "repetitions", "minutes", "daily_activity" } ],
-//!                "total_minutes", "stimulus", "damage": {region: fraction}, "status" },
+//!                "total_minutes", "stimulus", "relaxed_stimulus", "damage": {region: fraction},
+//!                "over_allowance": {region: fraction}, "status" },
 //!   "settings": { ... }, "timings_s": { stage: seconds }, "notes": [ "..." ]
 //! }
 //! ```
@@ -280,8 +281,13 @@ pub struct Routine {
     pub stimulus: f64,
     /// Relaxed (continuous) optimum of the same objective.
     pub relaxed_stimulus: f64,
-    /// region → cumulative damage index over its daily allowance (≤ 1).
+    /// region → cumulative damage index over its daily allowance (≤ 1, except in the
+    /// regions of `over_allowance`).
     pub damage: BTreeMap<String, f64>,
+    /// region → damage over the allowance of the minimum daily activities alone, where that
+    /// exceeds 1: the routine adds nothing to these regions.
+    #[serde(default)]
+    pub over_allowance: BTreeMap<String, f64>,
     /// Solver status and the rounding's outcome.
     pub status: String,
 }

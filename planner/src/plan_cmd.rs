@@ -39,6 +39,11 @@ pub struct PlanOptions {
     /// Plan settings (TOML: [evaluation], [safe_dose], [ranking]), replacing the defaults.
     #[arg(long)]
     pub settings: Option<PathBuf>,
+    /// Routine settings replacing the embedded ones (planner/data/routine.toml's layout: the
+    /// fatigue law, the daily damage allowance, the daily activities); they change no
+    /// evaluation, so a re-plan with other ones runs from the cache.
+    #[arg(long)]
+    pub routine: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -106,6 +111,17 @@ fn settings(options: &PlanOptions) -> Result<PlanSettings> {
     read_settings(options.settings.as_deref(), &options.exercises)
 }
 
+fn routine_settings(options: &PlanOptions) -> Result<RoutineSettings> {
+    Ok(match &options.routine {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            RoutineSettings::parse(&text, p)?
+        }
+        None => RoutineSettings::embedded()?,
+    })
+}
+
 fn limits_table(options: &PlanOptions) -> Result<LimitsTable> {
     Ok(match &options.limits {
         Some(p) => LimitsTable::load(p)?,
@@ -136,7 +152,7 @@ fn plan_inputs<'a>(
         )?,
         limits,
         overrides,
-        routine: RoutineSettings::embedded()?,
+        routine: routine_settings(options)?,
         settings,
         cache,
     })

@@ -365,7 +365,20 @@ pub fn decide(
         subject.plan.time_budget_min_per_day,
         &inputs.routine,
     ) {
-        Ok(r) => r,
+        Ok(r) => {
+            if !r.over_allowance.is_empty() {
+                notes.push(format!(
+                    "the minimum daily activities alone exceed the daily damage allowance of {}: the routine adds no exercise that loads {}",
+                    r.over_allowance
+                        .iter()
+                        .map(|(region, d)| format!("{region} ({d:.2} times)"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    if r.over_allowance.len() == 1 { "it" } else { "them" }
+                ));
+            }
+            r
+        }
         Err(e) => {
             notes.push(format!("no daily routine: {e}"));
             crate::plan::Routine {

@@ -20,11 +20,20 @@
 //! ```text
 //! maximise   Σ_t f(S_t),  S_t = Σ_i σ_ti n_i,
 //!            f(S) = S − S²/(2K) for S ≤ K, K/2 beyond      (K = 0: f(S) = S, an LP)
-//! subject to Σ_i d_ri n_i ≤ D          for every region r   (daily damage allowance)
-//!            Σ_i T_i n_i ≤ B           (time budget; T_i the repetition's duration, 0 for
-//!                                       daily activities unless they count in the budget)
+//! subject to Σ_i d_ri n_i ≤ D_r        for every region r   (daily damage allowance,
+//!                                       D_r = max(D, Σ_i d_ri min_i))
+//!            Σ_i T_i n_i ≤ B + F       (time budget; T_i the repetition's duration, F the
+//!                                       time of the daily activities' minimums unless the
+//!                                       budget counts them: repetitions above a minimum are
+//!                                       prescribed and take the subject's time)
 //!            min_i ≤ n_i ≤ max_i
 //! ```
+//!
+//! Where the minimum daily activities alone exceed a region's allowance, that region's bound
+//! is their own damage instead of D: the routine then adds nothing there (no exercise that
+//! loads it, no activity above its minimum), and the routine names the region and by how
+//! much the activities exceed its allowance. The daily activities are a floor of ordinary
+//! life, not a prescription the routine could drop.
 //!
 //! f is concave, non-decreasing and flat past S = K (`saturation_repetitions`: cycles at the
 //! full target per day past which more add nothing), each cycle adding 1 − S/K before. As a
@@ -109,7 +118,8 @@ pub struct ExerciseBounds {
     /// Repetitions per exercise per day at most. Bounds [1, 10000].
     pub max_repetitions: u32,
     pub max_repetitions_source: String,
-    /// Whether daily activities count in the time budget.
+    /// Whether the daily activities' minimums count in the time budget (their repetitions
+    /// above the minimum always do).
     pub activities_in_budget: bool,
 }
 
@@ -300,9 +310,10 @@ pub struct Problem {
     /// d_ri / D: per region, per variable.
     pub damage: Vec<Vec<f64>>,
     pub regions: Vec<String>,
-    /// T_i counted in the budget [s].
+    /// T_i [s].
     pub time_s: Vec<f64>,
-    /// B [s].
+    /// B [s]: the subject's budget, plus the time of the daily activities' minimums unless
+    /// the budget counts them.
     pub budget_s: f64,
     pub min: Vec<f64>,
     pub max: Vec<f64>,
@@ -348,9 +359,32 @@ impl Problem {
         self.time_s.iter().zip(n).map(|(a, b)| a * b).sum()
     }
 
+    /// Per region, the daily damage bound over the allowance: 1, or the minimum activities'
+    /// own damage where that is larger (module documentation).
+    pub fn bounds(&self) -> Vec<f64> {
+        self.damage_of(&self.min)
+            .into_iter()
+            .map(|d| d.max(1.0))
+            .collect()
+    }
+
+    /// The regions whose allowance the minimum activities alone exceed, with their damage
+    /// over the allowance.
+    pub fn over_allowance(&self) -> BTreeMap<String, f64> {
+        self.regions
+            .iter()
+            .zip(self.damage_of(&self.min))
+            .filter(|(_, d)| *d > 1.0 + FEASIBLE_REL)
+            .map(|(r, d)| (r.clone(), d))
+            .collect()
+    }
+
     /// Whether `n` meets every constraint (relative tolerance 1e-9 for rounding).
     pub fn feasible(&self, n: &[f64]) -> bool {
-        self.damage_of(n).iter().all(|d| *d <= 1.0 + FEASIBLE_REL)
+        self.damage_of(n)
+            .iter()
+            .zip(self.bounds())
+            .all(|(d, b)| *d <= b * (1.0 + FEASIBLE_REL))
             && self.time_of(n) <= self.budget_s * (1.0 + FEASIBLE_REL)
             && n.iter()
                 .zip(self.min.iter().zip(&self.max))
@@ -361,18 +395,7 @@ impl Problem {
     pub fn solve_relaxed(&self) -> Result<(Vec<f64>, SolverStatus)> {
         let n = self.vars();
         let what = "daily routine (QP)".to_string();
-        // The minimum activities alone must fit: a clear message before the solver's status.
-        for (r, d) in self.regions.iter().zip(self.damage_of(&self.min)) {
-            if d > 1.0 + FEASIBLE_REL {
-                return Err(PlannerError::Optimisation {
-                    what,
-                    status: format!(
-                        "infeasible: the minimum daily activities alone reach {:.2} of the daily damage allowance of {r}",
-                        d
-                    ),
-                });
-            }
-        }
+        // The minimum activities must fit the budget: a clear message before the solver's.
         if self.time_of(&self.min) > self.budget_s * (1.0 + FEASIBLE_REL) {
             return Err(PlannerError::Optimisation {
                 what,
@@ -418,11 +441,11 @@ impl Problem {
                 }
             }
         }
-        for d in &self.damage {
+        for (d, bound) in self.damage.iter().zip(self.bounds()) {
             let mut r = d.clone();
             r.resize(nv, 0.0);
             a.push(r);
-            b.push(1.0);
+            b.push(bound);
         }
         // Time in minutes, so that its row is of order one.
         let mut r: Vec<f64> = self.time_s.iter().map(|t| t / 60.0).collect();
@@ -556,6 +579,8 @@ pub fn problem(
     let mut stimulus = vec![vec![0.0; candidates.len()]; targets.len()];
     let mut damage = vec![vec![0.0; candidates.len()]; regions.len()];
     let mut time_s = Vec::with_capacity(candidates.len());
+    // The time of the daily activities' minimums, where the budget does not count them.
+    let mut floor_s = 0.0;
     for (i, c) in candidates.iter().enumerate() {
         if c.min_repetitions > c.max_repetitions {
             return Err(PlannerError::Invalid(format!(
@@ -592,15 +617,17 @@ pub fn problem(
                 stimulus[k][i] = q.iter().sum::<f64>() / q.len() as f64;
             }
         }
-        let counted = !c.daily_activity || settings.exercises.activities_in_budget;
-        time_s.push(if counted { t } else { 0.0 });
+        time_s.push(t);
+        if c.daily_activity && !settings.exercises.activities_in_budget {
+            floor_s += t * c.min_repetitions as f64;
+        }
     }
     Ok(Problem {
         stimulus,
         damage,
         regions,
         time_s,
-        budget_s: 60.0 * time_budget_min,
+        budget_s: 60.0 * time_budget_min + floor_s,
         min: candidates
             .iter()
             .map(|c| c.min_repetitions as f64)
@@ -637,7 +664,9 @@ pub fn compose(
         }
         let minutes = *n as f64 * c.evaluation.repetition_s / 60.0;
         if c.daily_activity && !settings.exercises.activities_in_budget {
-            activity_minutes += minutes;
+            let floor = (*n).min(c.min_repetitions) as f64 * c.evaluation.repetition_s / 60.0;
+            activity_minutes += floor;
+            budget_minutes += minutes - floor;
         } else {
             budget_minutes += minutes;
         }
@@ -650,6 +679,19 @@ pub fn compose(
         });
     }
     let damage: BTreeMap<String, f64> = p.regions.iter().cloned().zip(p.damage_of(&nf)).collect();
+    let over_allowance = p.over_allowance();
+    let over = if over_allowance.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; the minimum daily activities alone exceed the daily damage allowance of {}, so the routine adds nothing there",
+            over_allowance
+                .iter()
+                .map(|(r, d)| format!("{r} ({d:.2} times)"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     let share = if relaxed_obj.abs() > 0.0 {
         format!(" ({:.1} %)", 100.0 * obj / relaxed_obj)
     } else {
@@ -661,9 +703,10 @@ pub fn compose(
         stimulus: obj,
         relaxed_stimulus: relaxed_obj,
         damage,
+        over_allowance,
         status: format!(
             "clarabel {status:?}; rounded to whole repetitions: objective {obj:.4} of the relaxed {relaxed_obj:.4}{share}; \
-             {budget_minutes:.1} of {time_budget_min:.1} min budgeted, daily activities {activity_minutes:.1} min"
+             {budget_minutes:.1} of {time_budget_min:.1} min budgeted, the daily activities' minimums {activity_minutes:.1} min{over}"
         ),
     })
 }
@@ -790,16 +833,41 @@ mod tests {
     }
 
     #[test]
-    fn infeasible_minimum_activities_are_a_clear_error() {
-        let mut p = lp([1.0, 0.0], [0.002, 0.0], [1.0, 1.0], 600.0, 2000.0);
-        p.min = vec![1500.0, 0.0];
-        let e = p.solve_relaxed().unwrap_err();
-        let s = e.to_string();
-        assert!(matches!(e, PlannerError::Optimisation { .. }));
+    fn minimum_activities_over_an_allowance_leave_that_region_alone() {
+        // A daily activity (1500 at least, 0.002 of the allowance each: 3.0 times it), an
+        // exercise loading the same region and one that does not, both on the target, 1 s
+        // each, budget 600 s. The region's bound becomes 3.0: the activity stays at its
+        // minimum, the loading exercise gets nothing, the other the whole budget.
+        let p = Problem {
+            stimulus: vec![vec![1.0, 1.0, 0.5]],
+            damage: vec![vec![0.0; 3], vec![0.002, 0.001, 0.0]],
+            regions: regions(&["target", "protected"]),
+            time_s: vec![0.0, 1.0, 1.0],
+            budget_s: 600.0,
+            min: vec![1500.0, 0.0, 0.0],
+            max: vec![2000.0, 600.0, 600.0],
+            saturation: 0.0,
+        };
+        let over = p.over_allowance();
+        assert_eq!(over.len(), 1);
+        assert!((over["protected"] - 3.0).abs() < 1e-12, "{over:?}");
+        let (x, _) = p.solve_relaxed().unwrap();
+        // Clarabel's interior point: 1e-4 repetitions of a 600-repetition routine.
         assert!(
-            s.contains("daily damage allowance of protected") && s.contains("3.00"),
-            "{s}"
+            (x[0] - 1500.0).abs() < 1e-3 && x[1].abs() < 1e-3 && (x[2] - 600.0).abs() < 1e-3,
+            "{x:?}"
         );
+        assert_eq!(p.round(&x).unwrap(), vec![1500, 0, 600]);
+        // Without the over-allowance region the loading exercise is the better one.
+        let mut q = p.clone();
+        q.damage[1] = vec![0.0002, 0.0001, 0.0];
+        assert!(q.over_allowance().is_empty());
+        let (y, _) = q.solve_relaxed().unwrap();
+        assert!((y[1] - 600.0).abs() < 1e-3, "{y:?}");
+    }
+
+    #[test]
+    fn contradictory_bounds_are_a_clear_error() {
         // Bounds that contradict each other reach the solver and come back as its status.
         let mut p = lp([1.0, 0.0], [0.0, 0.0], [1.0, 1.0], 600.0, 10.0);
         p.min = vec![0.0, 0.0];
@@ -881,9 +949,12 @@ mod tests {
             .collect();
         assert!(p.feasible(&n), "{n:?}");
         assert!(n[2] >= 1500.0);
-        // Budget 5 min at 3 s a repetition: at most 100 exercise repetitions.
+        // Budget 5 min: the exercises at 3 s a repetition and the walking strides above the
+        // daily minimum at 1.1 s share it; the minimum's 1500 strides do not count.
+        let budgeted = 3.0 * (n[0] + n[1]) + 1.1 * (n[2] - 1500.0);
+        assert!(budgeted <= 300.0 * (1.0 + 1e-9), "{n:?}");
         assert!(
-            n[0] + n[1] <= 100.0 && r.total_minutes <= 5.0 + 1e-9,
+            (r.total_minutes - budgeted / 60.0).abs() < 1e-9 && r.total_minutes <= 5.0 + 1e-9,
             "{r:?}"
         );
         assert!(
@@ -933,7 +1004,7 @@ mod tests {
             // One product and a power: 1e-12 relative.
             assert!((p.damage[0][0] - want).abs() < 1e-12 * want, "{p:?}");
         }
-        // Fluid pressure is no damage criterion: at 11.9 of its 12 MPa flag it adds nothing.
+        // Fluid pressure is no damage criterion: 11.9 MPa adds nothing.
         let pressurised = evaluation(
             "double_leg_squat",
             90.0,

@@ -4,12 +4,13 @@
 //! # Search
 //!
 //! With x the intensity parameter over [x_min, x_max] (the other dose parameters held at the
-//! base dose), ρ(x) the largest peak/upper ratio of an evaluation over the metrics with an
-//! upper limit (see [`crate::limits`]; a metric without one bounds no dose),
-//! s the safety margin and c a correction factor (1 at first), the search solves
+//! base dose), ρ_k(x) the peak/upper ratio of region and metric k of an evaluation, over the
+//! metrics with an upper limit (see [`crate::limits`]; a metric without one bounds no dose),
+//! s the safety margin and c_k a correction factor per region and metric (1 at first), the
+//! search solves
 //!
 //! ```text
-//! g(x) = c · ρ_s(x) − (1 − s) = 0
+//! g(x) = ρ_s(x) − (1 − s) = 0,    ρ_s(x) = max_k c_k · ρ_s,k(x)
 //! ```
 //!
 //! on the cheap evaluation ρ_s (knee stage plus [`crate::surrogate`], a closure of the caller)
@@ -27,10 +28,18 @@
 //! The chosen dose is run through the second closure (full finite element model). The
 //! surrogate's error is the largest relative error of its regional peaks against that run
 //! ([`crate::surrogate::largest_relative_error`]). If the confirmed ratio ρ_f differs from
-//! the predicted c·ρ_s in the direction that matters (ρ_f > 1 − s; or, for an `Unsafe`
-//! answer, ρ_f ≤ 1 − s), the correction becomes c ← ρ_f / ρ_s(x) (a multiplicative bias
-//! correction of the surrogate at the dose where it was checked) and the search is repeated
-//! and confirmed again, at most `max_confirmations` runs in all. The result is the last
+//! the predicted ρ_s in the direction that matters (ρ_f > 1 − s; or, for an `Unsafe`
+//! answer, ρ_f ≤ 1 − s), the corrections become c_k ← ρ_f,k / ρ_s,k(x) (a multiplicative
+//! bias correction of each of the surrogate's regional peaks at the dose where it was
+//! checked: the surrogate may be exact in one metric, such as the knee stage's contact
+//! pressure, and low in another, which the finite elements then find limiting) and the
+//! search is repeated and confirmed again, at most `max_confirmations` runs in all. Where
+//! the corrected search stalls (its dose within 5 % of the range of the last run that
+//! exceeded the margin) after two such runs, each nearer the target than the one before, the
+//! next dose is instead the secant root of the finite element ratio through those two,
+//! aimed 1 % of the limit below the target and clamped to the range: where the surrogate's
+//! shape is wrong near the root its corrections approach it only slowly, while the secant
+//! uses the full model's own slope. The result is the last
 //! confirmed dose that keeps the margin; if no confirmed dose does, the exercise is `Unsafe`
 //! at the last confirmed dose.
 //!
@@ -44,6 +53,7 @@
 //! loads the knee most directly.
 
 use std::cell::RefCell;
+use std::collections::BTreeMap;
 
 use argmin::core::{CostFunction, Executor};
 use argmin::solver::brent::BrentRoot;
@@ -173,9 +183,19 @@ pub fn excluded(template: &Template, base: &Dose) -> Result<SafeDose> {
 
 struct Probe {
     x: f64,
-    ratio: f64,
+    /// ρ_s,k: (region, metric) → peak/upper, uncorrected.
+    ratios: BTreeMap<(String, String), f64>,
     hash: String,
     eval: Evaluation,
+}
+
+/// (region, metric) → peak/upper of the metrics with an upper limit.
+fn ratios_of(e: &Evaluation, limits: &[ResolvedLimit]) -> BTreeMap<(String, String), f64> {
+    assess(e, limits, 0.0)
+        .ratios
+        .into_iter()
+        .filter_map(|r| Some(((r.region, r.metric), r.ratio?)))
+        .collect()
 }
 
 /// The cheap evaluations of one search, memoised by x, and the first error a closure gave.
@@ -186,14 +206,33 @@ struct Ratio<'a, F> {
     limits: &'a [ResolvedLimit],
     probes: RefCell<Vec<Probe>>,
     error: RefCell<Option<PlannerError>>,
-    correction: f64,
+    /// c_k: (region, metric) → factor; 1 where absent.
+    correction: BTreeMap<(String, String), f64>,
     target: f64,
 }
 
 impl<F: FnMut(&Dose) -> Result<Evaluation>> Ratio<'_, F> {
+    /// max_k c_k ρ_k (0 where no metric has an upper limit, as [`Assessment::max_ratio`]).
+    fn corrected(&self, ratios: &BTreeMap<(String, String), f64>) -> f64 {
+        ratios
+            .iter()
+            .map(|(k, r)| self.correction.get(k).copied().unwrap_or(1.0) * r)
+            .fold(0.0, f64::max)
+    }
+
+    /// The corrected ratio of a dose already evaluated.
+    fn ratio_at(&self, x: f64) -> Option<f64> {
+        self.probes
+            .borrow()
+            .iter()
+            .find(|p| p.x == x)
+            .map(|p| self.corrected(&p.ratios))
+    }
+
+    /// The corrected ratio at x, evaluating the dose on the cheap stages once.
     fn ratio(&self, x: f64) -> Result<f64> {
-        if let Some(p) = self.probes.borrow().iter().find(|p| p.x == x) {
-            return Ok(p.ratio);
+        if let Some(r) = self.ratio_at(x) {
+            return Ok(r);
         }
         let mut dose = self.base.clone();
         dose.insert(self.parameter.to_string(), x);
@@ -201,10 +240,11 @@ impl<F: FnMut(&Dose) -> Result<Evaluation>> Ratio<'_, F> {
             let mut f = self.cheap.borrow_mut();
             (*f)(&dose)?
         };
-        let ratio = assess(&eval, self.limits, 0.0).max_ratio();
+        let ratios = ratios_of(&eval, self.limits);
+        let ratio = self.corrected(&ratios);
         self.probes.borrow_mut().push(Probe {
             x,
-            ratio,
+            ratios,
             hash: eval.hash.clone(),
             eval,
         });
@@ -218,7 +258,7 @@ impl<F: FnMut(&Dose) -> Result<Evaluation>> CostFunction for Ratio<'_, F> {
 
     fn cost(&self, x: &f64) -> std::result::Result<f64, argmin::core::Error> {
         match self.ratio(*x) {
-            Ok(r) => Ok(self.correction * r - self.target),
+            Ok(r) => Ok(r - self.target),
             Err(e) => {
                 let msg = e.to_string();
                 self.error.borrow_mut().get_or_insert(e);
@@ -291,7 +331,7 @@ where
         limits,
         probes: RefCell::new(Vec::new()),
         error: RefCell::new(None),
-        correction: 1.0,
+        correction: BTreeMap::new(),
         target,
     };
     let mut hashes: Vec<String> = Vec::new();
@@ -299,8 +339,17 @@ where
     type Confirmed = (Dose, Assessment, Option<f64>, SafeStatus, String);
     let mut confirmed_safe: Option<Confirmed> = None;
     let mut last: Option<Confirmed> = None;
+    // (x, ρ_f) of the confirming runs that exceeded the margin.
+    let mut misses: Vec<(f64, f64)> = Vec::new();
     for _ in 0..settings.max_confirmations {
-        let (x, status) = search(&mut probe, lo, hi, settings)?;
+        let (mut x, mut status) = search(&mut probe, lo, hi, settings)?;
+        // Corrections that stall near the last miss: the full model's own slope instead.
+        if let (Some(xs), Some((last, _))) = (secant(&misses, target, lo, hi), misses.last()) {
+            if (x - last).abs() < STALL * (hi - lo) {
+                probe.ratio(xs)?;
+                (x, status) = (xs, SafeStatus::Bounded);
+            }
+        }
         let mut dose = base.clone();
         dose.insert(parameter.clone(), x);
         let predicted = probe
@@ -308,16 +357,17 @@ where
             .borrow()
             .iter()
             .find(|p| p.x == x)
-            .map(|p| (p.ratio, p.eval.clone()));
+            .map(|p| (p.ratios.clone(), p.eval.clone()));
         let fe = full(&dose)?;
         hashes.push(fe.hash.clone());
         let a = assess(&fe, limits, settings.safety_margin);
         let err = predicted
             .as_ref()
             .and_then(|(_, e)| largest_relative_error(e, &fe));
-        let rho_f = a.max_ratio();
-        let rho_s = predicted.as_ref().map_or(f64::NAN, |p| p.0);
         let keeps = a.within;
+        if !keeps {
+            misses.push((x, a.max_ratio()));
+        }
         if keeps {
             confirmed_safe = Some((dose.clone(), a.clone(), err, status, fe.hash.clone()));
         }
@@ -329,10 +379,21 @@ where
         if !surrogate_wrong {
             break;
         }
-        if !(rho_s > 0.0 && rho_s.is_finite() && rho_f.is_finite()) {
+        let Some((rho_s, _)) = &predicted else {
+            break;
+        };
+        let rho_f = ratios_of(&fe, limits);
+        let correction: BTreeMap<(String, String), f64> = rho_s
+            .iter()
+            .filter_map(|(k, s)| {
+                let f = *rho_f.get(k)?;
+                (*s > 0.0 && s.is_finite() && f.is_finite()).then(|| (k.clone(), f / s))
+            })
+            .collect();
+        if correction.is_empty() || correction == probe.correction {
             break;
         }
-        probe.correction = rho_f / rho_s;
+        probe.correction = correction;
     }
     if let Some(e) = probe.error.borrow_mut().take() {
         return Err(e);
@@ -377,6 +438,30 @@ where
     }
 }
 
+/// A corrected search that moves less than this fraction of the range from the last miss
+/// has stalled [-].
+const STALL: f64 = 0.05;
+
+/// How far below the target ratio the secant aims [-]: 1 % of the limit, so that a full
+/// model that is nearly linear there lands on the safe side rather than a hair over.
+const SECANT_AIM: f64 = 0.01;
+
+/// The secant root of the finite element ratio through the last two confirming runs that
+/// exceeded the margin, aimed [`SECANT_AIM`] below the target, where the runs are distinct
+/// and the later one is nearer the target (the root then lies beyond it, away from the
+/// earlier one), clamped to [lo, hi].
+fn secant(misses: &[(f64, f64)], target: f64, lo: f64, hi: f64) -> Option<f64> {
+    let [.., (x1, r1), (x2, r2)] = *misses else {
+        return None;
+    };
+    if !(r2 < r1 && r2 > target && (x2 - x1).abs() > 0.0) {
+        return None;
+    }
+    let aim = target - SECANT_AIM;
+    let x = (x2 + (aim - r2) * (x2 - x1) / (r2 - r1)).clamp(lo, hi);
+    (x != x2).then_some(x)
+}
+
 /// One search on the cheap evaluations with the current correction: (x, status).
 fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
     probe: &mut Ratio<'_, F>,
@@ -384,20 +469,9 @@ fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
     hi: f64,
     settings: &SafeDoseSettings,
 ) -> Result<(f64, SafeStatus)> {
-    let g = |p: &Ratio<'_, F>, x: f64| -> Result<f64> {
-        match p.ratio(x) {
-            Ok(r) => Ok(p.correction * r - p.target),
-            Err(e) => Err(e),
-        }
-    };
+    let g = |p: &Ratio<'_, F>, x: f64| -> Result<f64> { Ok(p.ratio(x)? - p.target) };
     let (g_lo, g_hi) = (g(probe, lo)?, g(probe, hi)?);
-    let ratio_of = |p: &Ratio<'_, F>, x: f64| {
-        p.probes
-            .borrow()
-            .iter()
-            .find(|q| q.x == x)
-            .map_or(f64::NAN, |q| q.ratio)
-    };
+    let ratio_of = |p: &Ratio<'_, F>, x: f64| p.ratio_at(x).unwrap_or(f64::NAN);
     if g_lo <= 0.0 && g_hi <= 0.0 {
         let x = if ratio_of(probe, hi) >= ratio_of(probe, lo) {
             hi
@@ -416,7 +490,6 @@ fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
     }
     let tol = settings.tolerance * (hi - lo);
     let solver = BrentRoot::new(lo, hi, tol);
-    let correction = probe.correction;
     let result = Executor::new(&*probe, solver)
         .configure(|s| s.max_iters(settings.max_iterations))
         .run();
@@ -434,9 +507,10 @@ fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
         .probes
         .borrow()
         .iter()
-        .filter(|p| p.x >= lo && p.x <= hi && correction * p.ratio - target <= 0.0)
-        .max_by(|a, b| a.ratio.total_cmp(&b.ratio))
-        .map(|p| p.x);
+        .map(|p| (p.x, probe.corrected(&p.ratios)))
+        .filter(|(x, r)| *x >= lo && *x <= hi && r - target <= 0.0)
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(x, _)| x);
     match best {
         Some(x) => Ok((x, SafeStatus::Bounded)),
         None => Err(PlannerError::Optimisation {
@@ -662,6 +736,99 @@ used_for = "test"
         // The reported error is the surrogate's at the final dose: 0.2 of every tissue peak
         // scaled by k, i.e. |0.8 − 1| / 1.
         assert!((s.surrogate_error.unwrap() - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn each_peak_of_the_surrogate_is_corrected_on_its_own() {
+        let t = load_template();
+        let l = limits();
+        // Contact pressure 25 (0.15 + 0.007 x) MPa, exact in the surrogate (the knee stage's);
+        // principal stress 7 (0.1 + 0.01 x) MPa in FE, 0.7 of that in the surrogate. The
+        // surrogate's largest ratio is contact's, 0.85 at 100 kg: AtMaximum, where FE's stress
+        // ratio is 1.1. One factor for both (1.1 / 0.85) would stop at 77.9 kg; corrected on
+        // its own, stress reaches 0.9 at 80 kg, which the second run confirms.
+        let at = |d: &Dose, k: f64| {
+            let x = d["load_kg"];
+            let mut e = evaluation(
+                "probe",
+                x,
+                &[(
+                    "tibial_medial_central",
+                    [
+                        7.0 * k * (0.1 + 0.01 * x),
+                        0.05,
+                        0.01,
+                        1.0,
+                        25.0 * (0.15 + 0.007 * x),
+                    ],
+                )],
+            );
+            e.dose = d.clone();
+            e
+        };
+        let mut full_calls = 0;
+        let s = safe_dose(
+            &t,
+            &Dose::new(),
+            &l,
+            &SafeDoseSettings::default(),
+            |d| Ok(at(d, 0.7)),
+            |d| {
+                full_calls += 1;
+                Ok(at(d, 1.0))
+            },
+        )
+        .unwrap();
+        assert_eq!(s.status, SafeStatus::Bounded);
+        assert_eq!(full_calls, 2);
+        // Brent's tolerance, 0.1 kg of the 100 kg range, on the safe side.
+        let x = s.dose["load_kg"];
+        assert!(x <= 80.0 + 1e-9 && x > 79.9, "{x}");
+        assert_eq!(s.limiting.unwrap().metric, "max_principal_stress_mpa");
+    }
+
+    #[test]
+    fn a_surrogate_of_the_wrong_shape_gives_way_to_the_secant_of_the_full_model() {
+        let t = load_template();
+        let l = limits();
+        // Shear ratio in FE 0.2 + 0.75 √(x/100) (concave, 0.9 at 87.1 kg); the surrogate's
+        // 0.3 + 0.005 x is steeper. Run 1 at 100 kg (AtMaximum: 0.8): FE 0.95. Corrected by
+        // 0.95/0.8, run 2 at 91.6 kg: FE 0.918. Corrected again, run 3 would be at 88.7 kg
+        // (FE 0.906, over); the secant through runs 1 and 2, aimed at 0.89, gives 84.3 kg
+        // (FE 0.889).
+        let at = |d: &Dose, fe: bool| {
+            let x: f64 = d["load_kg"];
+            let rho = if fe {
+                0.2 + 0.75 * (x / 100.0).sqrt()
+            } else {
+                0.3 + 0.005 * x
+            };
+            let mut e = evaluation(
+                "probe",
+                x,
+                &[("tibial_medial_central", [1.0, 0.32 * rho, 0.01, 1.0, 5.0])],
+            );
+            e.dose = d.clone();
+            e
+        };
+        let mut full_calls = 0;
+        let s = safe_dose(
+            &t,
+            &Dose::new(),
+            &l,
+            &SafeDoseSettings::default(),
+            |d| Ok(at(d, false)),
+            |d| {
+                full_calls += 1;
+                Ok(at(d, true))
+            },
+        )
+        .unwrap();
+        assert_eq!(s.status, SafeStatus::Bounded, "{s:?}");
+        assert_eq!(full_calls, 3);
+        let x = s.dose["load_kg"];
+        assert!((84.0..84.6).contains(&x), "{x}");
+        assert!(s.margin >= 0.1, "{s:?}");
     }
 
     #[test]

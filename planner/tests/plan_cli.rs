@@ -96,12 +96,12 @@ fn the_default_subject_plans_end_to_end_then_replans_and_tunes_from_the_cache() 
         let v = fe["regions"]["tibial_medial_central"][m].as_f64();
         assert!(v.is_some_and(f64::is_finite), "{m}: {v:?}");
     }
-    // Fibril strain has no default upper limit: null in plan.json, with the reason; every
-    // other metric has one.
+    // Fibril strain and fluid pressure have no default upper limit: null in plan.json, with
+    // the reason; every other metric has one.
     for l in plan["limits"].as_array().unwrap() {
-        let fibril = l["metric"] == "max_fibril_strain";
-        assert_eq!(l["upper"].is_null(), fibril, "{l}");
-        if fibril {
+        let open = l["metric"] == "max_fibril_strain" || l["metric"] == "fluid_pressure_mpa";
+        assert_eq!(l["upper"].is_null(), open, "{l}");
+        if open {
             assert!(
                 l["reason"]
                     .as_str()
@@ -114,7 +114,8 @@ fn the_default_subject_plans_end_to_end_then_replans_and_tunes_from_the_cache() 
         .as_array()
         .unwrap()
         .iter()
-        .all(|s| s["limiting"]["metric"] != "max_fibril_strain"));
+        .all(|s| s["limiting"]["metric"] != "max_fibril_strain"
+            && s["limiting"]["metric"] != "fluid_pressure_mpa"));
     assert!(plan["ranking"].is_array());
     assert!(plan["routine"].is_object());
     assert_eq!(plan["safe_doses"].as_array().unwrap().len(), 2);
@@ -137,6 +138,47 @@ fn the_default_subject_plans_end_to_end_then_replans_and_tunes_from_the_cache() 
             .collect()
     };
     assert_eq!(hashes(&plan), hashes(&again));
+    assert!(again["routine"]["over_allowance"]
+        .as_object()
+        .is_some_and(|o| o.is_empty()));
+
+    // Other routine settings change no evaluation: a daily allowance a millionth of the
+    // default's is exceeded by the minimum daily walking alone, which the routine reports.
+    let routine = dir.path().join("routine.toml");
+    let text = include_str!("../data/routine.toml");
+    assert!(text.contains("daily_allowance = 1.0e-3"));
+    std::fs::write(
+        &routine,
+        text.replace("daily_allowance = 1.0e-3", "daily_allowance = 1.0e-9"),
+    )
+    .unwrap();
+    let mut strict: Vec<&str> = args.to_vec();
+    strict.extend(["--routine", routine.to_str().unwrap()]);
+    let (code, _, stderr) = kneeplan(&strict);
+    assert_eq!(code, 0, "{stderr}");
+    assert_eq!(
+        cache_rows(&cache),
+        rows,
+        "routine settings must not simulate"
+    );
+    let strict = json(&out.join("plan.json"));
+    let over = strict["routine"]["over_allowance"].as_object().unwrap();
+    assert!(!over.is_empty(), "{}", strict["routine"]);
+    assert!(over.values().all(|d| d.as_f64().unwrap() > 1.0));
+    let walking = strict["routine"]["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|i| i["exercise"] == "level_walking")
+        .unwrap();
+    assert_eq!(
+        walking["repetitions"], 1500,
+        "walking stays at its daily minimum"
+    );
+    assert!(strict["notes"].as_array().unwrap().iter().any(|n| n
+        .as_str()
+        .unwrap()
+        .contains("exceed the daily damage allowance")));
 
     // Tuning sweeps a threshold over the cached evaluations only.
     let tune = dir.path().join("tune");
@@ -285,6 +327,26 @@ fn bad_subject_files_and_options_are_refused_by_name() {
     ]);
     assert_eq!(code, 2);
     assert!(stderr.contains("max_stress"), "{stderr}");
+    let routine = dir.path().join("routine.toml");
+    std::fs::write(
+        &routine,
+        include_str!("../data/routine.toml")
+            .replace("daily_allowance = 1.0e-3", "daily_allowance = 0.0"),
+    )
+    .unwrap();
+    let (code, _, stderr) = kneeplan(&[
+        "plan",
+        "--out",
+        out.to_str().unwrap(),
+        "--routine",
+        routine.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("fatigue.daily_allowance") && stderr.contains("routine.toml"),
+        "{stderr}"
+    );
+    assert!(!out.join("plan.json").exists(), "nothing is written half");
 }
 
 /// The example subject (exercises/data/example_subject.toml): Gait2354's subject01, whose

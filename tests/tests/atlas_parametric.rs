@@ -331,3 +331,47 @@ fn the_menisci_cover_the_plate_rims_and_meet_the_condyles() {
         );
     }
 }
+
+/// Knees of the synthetic population (`kneeplan cohort synth`) whose femoral cartilage once
+/// failed to build: two where Newton's method with a difference Jacobian stalled on a kink of
+/// the bone's blends at the notch's anterior end (seed 3, subjects 0 and 3), one where the AP
+/// depth iteration cycled 3 µm about its 2 µm tolerance (seed 11, subject 31).
+#[test]
+fn knees_of_the_population_spread_build() {
+    let knees: [[f64; 6]; 3] = [
+        [73.9, 62.1, 60.9, 39.3, 46.0, 74.4],
+        [78.9, 66.9, 65.6, 42.6, 49.2, 78.3],
+        [70.2, 58.6, 57.4, 36.9, 43.7, 71.6],
+    ];
+    let names = [
+        dimensions::FEMORAL_WIDTH,
+        dimensions::FEMORAL_LATERAL_AP,
+        dimensions::FEMORAL_MEDIAL_AP,
+        dimensions::TIBIAL_LATERAL_AP,
+        dimensions::TIBIAL_MEDIAL_AP,
+        dimensions::TIBIAL_WIDTH,
+    ];
+    for k in knees {
+        let dims: Dimensions = names
+            .iter()
+            .zip(k)
+            .map(|(n, v)| (n.to_string(), v))
+            .collect();
+        let p = ParametricKnee::with_dimensions(&dims).unwrap();
+        let g = generate(&p, Side::Right).unwrap_or_else(|e| panic!("{dims:?}: {e}"));
+        // The fitted knee measures the requested femoral depths, within the fit's 0.01 mm.
+        let m =
+            dimensions::femoral(&g.meshes["femoral_cartilage"], None, None, Side::Right).unwrap();
+        for n in [
+            dimensions::FEMORAL_MEDIAL_AP,
+            dimensions::FEMORAL_LATERAL_AP,
+        ] {
+            assert!(
+                (m[n] - dims[n]).abs() < 0.011,
+                "{n}: {} vs {}",
+                m[n],
+                dims[n]
+            );
+        }
+    }
+}

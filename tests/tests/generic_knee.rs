@@ -537,12 +537,13 @@ fn the_knee_stage_carries_a_squat_and_a_walk_on_the_generic_knee() {
 /// Known gaps: the walking template's late-stance internal knee flexor moment (about
 /// 0.95 N·m/kg at 46 % of the stride, against 0.2-0.5 in normative data, e.g. Kadaba MP et al.
 /// 1989, J Orthop Res 7:849-860) is carried by the gastrocnemii (1.7 kN) and hamstrings
-/// (0.9 kN), which puts the walking peak near 5.0 BW; the squat's peak (2.7 BW) is in range,
-/// but 9 of its 76 frames between 65° and 90° stop above the force tolerance. (Before the
+/// (0.9 kN), which puts the walking peak near 5.1 BW; the squat's peak (2.7 BW) is in range,
+/// but one walking frame (of 55) and a few of the squat's between 65° and 90° stop above the
+/// force tolerance. (Before the
 /// generic model's foot frame was made Gait2392's, the walking centres of pressure lay 47 mm
 /// too far forward and the peak was 6.7 BW.)
 #[test]
-#[ignore = "known gaps: walking peak tibiofemoral force 5.0 BW (late-stance knee flexor moment of the template); 9/76 squat frames stop above the tolerance"]
+#[ignore = "known gaps: walking peak tibiofemoral force 5.1 BW (late-stance knee flexor moment of the template); 1/55 walking and a few squat frames stop above the tolerance"]
 fn the_knee_stage_forces_are_in_the_published_ranges() {
     for (template, s) in walk_and_squat() {
         assert_eq!(s.converged, s.frames, "{template}");
@@ -568,11 +569,11 @@ fn the_knee_stage_forces_are_in_the_published_ranges() {
 /// The deep templates through the knee stage: the double-leg squat at its deepest dose
 /// (110°) and sit-to-stand from its default seat (95°), at 25 Hz.
 ///
-/// Known gaps: 4 of the squat's 76 frames stop above the tolerances (72/76; 62/76 while the
+/// Known gaps: 5 of the squat's 76 frames stop above the tolerances (71/76; 62/76 while the
 /// patella bore on its edges beyond 55°, 37/76 before `msfe::knee::simulate::run` continued
 /// from the last frame that reached equilibrium).
 #[test]
-#[ignore = "known gaps: squat to 110° reaches equilibrium in 72/76 frames"]
+#[ignore = "known gaps: squat to 110° reaches equilibrium in 71/76 frames"]
 fn the_knee_stage_carries_deep_flexion_on_the_generic_knee() {
     let (_, knee, _) = default_knee();
     let lib = library().unwrap();

@@ -277,15 +277,16 @@ fn templates() -> Vec<String> {
 ///
 /// Known gaps (default subject, 50 Hz): walking 5.1 BW (the template's late-stance knee
 /// flexor moment, about 0.95 N·m/kg at 46 % of the stride, carried by gastrocnemii and
-/// hamstrings); patellofemoral peaks of 24-26 MPa at 90-100° of flexion in the squat and
-/// sit-to-stand (3.2-3.6 BW on about 230 mm², against 3-5 cm² measured by Huberti HH, Hayes
-/// WC 1984, J Bone Joint Surg Am 66:715-724). A shape-model knee (Clouthier et al. 2019,
-/// S018) on the same chain gives 21-24 MPa there on 300-350 mm² at 2.6-2.9 BW, so these
-/// peaks are the elastic foundation's at these forces as much as the parametric geometry's.
+/// hamstrings); patellofemoral peaks of 19 MPa in the squat to 90° (3.1 BW) and 24 MPa in
+/// sit-to-stand from a 95° seat (4.0 BW), against contact areas of 3-5 cm² measured by
+/// Huberti HH, Hayes WC 1984, J Bone Joint Surg Am 66:715-724. A shape-model knee (Clouthier
+/// et al. 2019, S018) on the same chain gives 21-24 MPa there on 300-350 mm² at 2.6-2.9 BW,
+/// so these peaks are the elastic foundation's at these forces as much as the parametric
+/// geometry's.
 /// (Before the patella's facets met the trochlear sulcus angle and the notch ended lower, the
 /// parametric knee's patella bore on strips at its edges: 15-34 MPa on 140-190 mm².)
 #[test]
-#[ignore = "known gaps: walking peak 5.1 BW; patellofemoral peaks 24-26 MPa at 90-100° of flexion"]
+#[ignore = "known gaps: walking peak 5.1 BW; patellofemoral peak 19 MPa in the squat to 90°"]
 fn the_knee_loads_are_in_the_published_ranges() {
     let (_, knee) = default_knee();
     let mut failures = Vec::new();

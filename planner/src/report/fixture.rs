@@ -331,11 +331,20 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
             items,
             stimulus: 3.2,
             relaxed_stimulus: 3.3,
+            // The first region's minimum activities alone are over its allowance.
             damage: REGIONS
                 .iter()
                 .enumerate()
-                .map(|(i, r)| (r.to_string(), 0.1 + 0.85 * noise(subject * 50 + i as u64)))
+                .map(|(i, r)| {
+                    let d = if i == 0 {
+                        1.25
+                    } else {
+                        0.1 + 0.85 * noise(subject * 50 + i as u64)
+                    };
+                    (r.to_string(), d)
+                })
                 .collect(),
+            over_allowance: [(REGIONS[0].to_string(), 1.25)].into(),
             status: "solved; rounded within 2 %".into(),
         },
         settings: serde_json::json!({

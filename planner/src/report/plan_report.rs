@@ -479,6 +479,12 @@ fn routine_section(doc: &mut Doc, plan: &PlanOutput) {
         ),
         ("Solver".to_string(), r.status.clone()),
     ]);
+    for (region, d) in &r.over_allowance {
+        doc.note(&format!(
+            "The minimum daily activities alone reach {} times the daily damage allowance of {region}: the routine adds nothing there.",
+            fmt_num(*d)
+        ));
+    }
     doc.open("div", "", "charts");
     let segments: Vec<(String, f64)> = r
         .items
@@ -774,6 +780,10 @@ mod tests {
         assert_eq!(table("ranking"), Some(13));
         assert_eq!(table("safe"), Some(13));
         assert_eq!(table("routine"), Some(plan.routine.items.len()));
+        let over = plan.routine.over_allowance.keys().next().unwrap();
+        assert!(html.contains(&format!(
+            "1.25 times the daily damage allowance of {over}: the routine adds nothing there"
+        )));
         assert_eq!(table("limits"), Some(18 * 5));
         assert_eq!(table("diagnostics"), Some(plan.evaluations.len()));
         // The first ranked exercise heads the ranking table.
