@@ -605,6 +605,28 @@ used_for = "test"
         e
     }
 
+    /// The safe dose of the load template under the default limits and settings, and how
+    /// many full runs it made.
+    fn counted(
+        cheap: impl Fn(&Dose) -> Evaluation,
+        full: impl Fn(&Dose) -> Evaluation,
+    ) -> (SafeDose, usize) {
+        let mut calls = 0;
+        let s = safe_dose(
+            &load_template(),
+            &Dose::new(),
+            &limits(),
+            &SafeDoseSettings::default(),
+            |d| Ok(cheap(d)),
+            |d| {
+                calls += 1;
+                Ok(full(d))
+            },
+        )
+        .unwrap();
+        (s, calls)
+    }
+
     #[test]
     fn intensity_parameter_follows_the_rule() {
         assert_eq!(
@@ -710,25 +732,11 @@ used_for = "test"
 
     #[test]
     fn a_biased_surrogate_is_corrected_by_the_confirming_run() {
-        let t = load_template();
-        let l = limits();
-        let mut full_calls = 0;
         // The surrogate under-predicts by 20 %: 0.8 (0.2 + 0.008 x) ≤ 0.9 up to 100 kg, so
         // its first answer is AtMaximum at 100 kg, where FE gives ρ = 1.0 > 0.9. The
         // correction c = 1.0 / 0.8 makes the corrected surrogate exact, whose root is FE's:
         // 0.2 + 0.008 x = 0.9 at x = 87.5 kg, which the second run confirms.
-        let s = safe_dose(
-            &t,
-            &Dose::new(),
-            &l,
-            &SafeDoseSettings::default(),
-            |d| Ok(eval_at(d, 0.8)),
-            |d| {
-                full_calls += 1;
-                Ok(eval_at(d, 1.0))
-            },
-        )
-        .unwrap();
+        let (s, full_calls) = counted(|d| eval_at(d, 0.8), |d| eval_at(d, 1.0));
         assert_eq!(s.status, SafeStatus::Bounded);
         assert_eq!(full_calls, 2);
         let x = s.dose["load_kg"];
@@ -740,8 +748,6 @@ used_for = "test"
 
     #[test]
     fn each_peak_of_the_surrogate_is_corrected_on_its_own() {
-        let t = load_template();
-        let l = limits();
         // Contact pressure 25 (0.15 + 0.007 x) MPa, exact in the surrogate (the knee stage's);
         // principal stress 7 (0.1 + 0.01 x) MPa in FE, 0.7 of that in the surrogate. The
         // surrogate's largest ratio is contact's, 0.85 at 100 kg: AtMaximum, where FE's stress
@@ -766,19 +772,7 @@ used_for = "test"
             e.dose = d.clone();
             e
         };
-        let mut full_calls = 0;
-        let s = safe_dose(
-            &t,
-            &Dose::new(),
-            &l,
-            &SafeDoseSettings::default(),
-            |d| Ok(at(d, 0.7)),
-            |d| {
-                full_calls += 1;
-                Ok(at(d, 1.0))
-            },
-        )
-        .unwrap();
+        let (s, full_calls) = counted(|d| at(d, 0.7), |d| at(d, 1.0));
         assert_eq!(s.status, SafeStatus::Bounded);
         assert_eq!(full_calls, 2);
         // Brent's tolerance, 0.1 kg of the 100 kg range, on the safe side.
@@ -789,8 +783,6 @@ used_for = "test"
 
     #[test]
     fn a_surrogate_of_the_wrong_shape_gives_way_to_the_secant_of_the_full_model() {
-        let t = load_template();
-        let l = limits();
         // Shear ratio in FE 0.2 + 0.75 √(x/100) (concave, 0.9 at 87.1 kg); the surrogate's
         // 0.3 + 0.005 x is steeper. Run 1 at 100 kg (AtMaximum: 0.8): FE 0.95. Corrected by
         // 0.95/0.8, run 2 at 91.6 kg: FE 0.918. Corrected again, run 3 would be at 88.7 kg
@@ -811,19 +803,7 @@ used_for = "test"
             e.dose = d.clone();
             e
         };
-        let mut full_calls = 0;
-        let s = safe_dose(
-            &t,
-            &Dose::new(),
-            &l,
-            &SafeDoseSettings::default(),
-            |d| Ok(at(d, false)),
-            |d| {
-                full_calls += 1;
-                Ok(at(d, true))
-            },
-        )
-        .unwrap();
+        let (s, full_calls) = counted(|d| at(d, false), |d| at(d, true));
         assert_eq!(s.status, SafeStatus::Bounded, "{s:?}");
         assert_eq!(full_calls, 3);
         let x = s.dose["load_kg"];
