@@ -44,10 +44,13 @@
 //!
 //! # Rounding
 //!
-//! Round each n_i down (after 10⁻⁶ for the solver's rounding), raise it to its minimum, check
-//! feasibility, then add whole repetitions one at a time, each time to the candidate whose
-//! next repetition raises Σ_t f(S_t) most while every constraint holds, until none does.
-//! Last, repetitions that add nothing are taken away (down to each minimum). The routine
+//! An exercise is done in whole sets or not at all: 0 or at least one set (its dose's
+//! repetitions per set). Round each n_i down (after 10⁻⁶ for the solver's rounding), raise it
+//! to its minimum, set an exercise below one set to 0, check feasibility, then add
+//! repetitions, each time to the candidate whose next repetition (or first set, for one at 0)
+//! raises Σ_t f(S_t) most per repetition while every constraint holds, until none does.
+//! Last, repetitions that add nothing are taken away (down to each minimum, a last set
+//! whole). The routine
 //! reports both objectives, rounded and relaxed.
 //!
 //! # Departures
@@ -62,7 +65,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
 };
-use exercises::template::Dose;
+use exercises::template::{Dose, REPETITIONS};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PlannerError, Result};
@@ -317,6 +320,9 @@ pub struct Problem {
     pub budget_s: f64,
     pub min: Vec<f64>,
     pub max: Vec<f64>,
+    /// The fewest repetitions above 0 of each variable: one set of an exercise (its dose's
+    /// repetitions, at most its maximum), 1 for a daily activity.
+    pub set: Vec<f64>,
     /// K; 0 for linear.
     pub saturation: f64,
 }
@@ -495,10 +501,18 @@ impl Problem {
                 ),
             });
         }
-        let mut n: Vec<f64> = relaxed
-            .iter()
-            .zip(self.min.iter().zip(&self.max))
-            .map(|(x, (lo, hi))| (x + 1e-6).floor().clamp(lo.ceil(), hi.floor()))
+        // Below one set an exercise is not done at all.
+        let mut n: Vec<f64> = (0..self.vars())
+            .map(|i| {
+                let x = (relaxed[i] + 1e-6)
+                    .floor()
+                    .clamp(self.min[i].ceil(), self.max[i].floor());
+                if x < self.set[i] && self.min[i] <= 0.0 {
+                    0.0
+                } else {
+                    x
+                }
+            })
             .collect();
         if !self.feasible(&n) {
             return Err(PlannerError::Optimisation {
@@ -510,21 +524,27 @@ impl Problem {
         let mut steps = 0.0;
         loop {
             let f0 = self.objective(&n);
-            let mut best: Option<(usize, f64)> = None;
+            // (variable, repetitions added, gain per repetition): a first set whole.
+            let mut best: Option<(usize, f64, f64)> = None;
             for i in 0..n.len() {
-                if n[i] + 1.0 > self.max[i] {
+                let step = if n[i] == 0.0 {
+                    self.set[i].max(1.0)
+                } else {
+                    1.0
+                };
+                if n[i] + step > self.max[i] {
                     continue;
                 }
-                n[i] += 1.0;
-                let gain = self.objective(&n) - f0;
-                if gain > 1e-12 && self.feasible(&n) && best.is_none_or(|b| gain > b.1) {
-                    best = Some((i, gain));
+                n[i] += step;
+                let gain = (self.objective(&n) - f0) / step;
+                if gain > 1e-12 && self.feasible(&n) && best.is_none_or(|b| gain > b.2) {
+                    best = Some((i, step, gain));
                 }
-                n[i] -= 1.0;
+                n[i] -= step;
             }
             match best {
-                Some((i, _)) if steps < cap => {
-                    n[i] += 1.0;
+                Some((i, step, _)) if steps < cap => {
+                    n[i] += step;
                     steps += 1.0;
                 }
                 _ => break,
@@ -532,12 +552,18 @@ impl Problem {
         }
         // Drop repetitions that add nothing (the solver may leave some where the objective is
         // flat), down to each minimum: constraints only get slacker.
+        // A last set goes whole or not at all.
         for i in 0..n.len() {
-            while n[i] - 1.0 >= self.min[i].ceil() {
+            while n[i] > self.min[i].ceil() {
                 let f0 = self.objective(&n);
-                n[i] -= 1.0;
+                let before = n[i];
+                n[i] = if n[i] - 1.0 < self.set[i] && self.min[i] <= 0.0 {
+                    0.0
+                } else {
+                    n[i] - 1.0
+                };
                 if self.objective(&n) < f0 - 1e-12 {
-                    n[i] += 1.0;
+                    n[i] = before;
                     break;
                 }
             }
@@ -636,6 +662,17 @@ pub fn problem(
             .iter()
             .map(|c| c.max_repetitions as f64)
             .collect(),
+        set: candidates
+            .iter()
+            .map(|c| {
+                if c.daily_activity {
+                    1.0
+                } else {
+                    let per_set = c.dose.get(REPETITIONS).copied().unwrap_or(1.0);
+                    per_set.clamp(1.0, (c.max_repetitions as f64).max(1.0))
+                }
+            })
+            .collect(),
         saturation: settings.objective.saturation_repetitions,
     })
 }
@@ -727,6 +764,7 @@ mod tests {
             budget_s,
             min: vec![0.0, 0.0],
             max: vec![max, max],
+            set: vec![1.0; 2],
             saturation: 0.0,
         }
     }
@@ -774,6 +812,7 @@ mod tests {
             budget_s: 300.0,
             min: vec![0.0; 3],
             max: vec![20.0; 3],
+            set: vec![1.0; 3],
             saturation: 0.0,
         };
         let (x, _) = p.solve_relaxed().unwrap();
@@ -821,6 +860,7 @@ mod tests {
             budget_s: 100.0,
             min: vec![0.0; 2],
             max: vec![1000.0; 2],
+            set: vec![1.0; 2],
             saturation: 100.0,
         };
         let (x, _) = p.solve_relaxed().unwrap();
@@ -830,6 +870,24 @@ mod tests {
         );
         assert!((p.objective(&x) - 75.0).abs() < 1e-6);
         assert_eq!(p.round(&x).unwrap(), vec![50, 50]);
+    }
+
+    #[test]
+    fn exercises_are_done_in_whole_sets_by_hand() {
+        // max a + 0.5 b, a + b ≤ 65 s (1 s each), a, b ≤ 60, sets of 10: the relaxed optimum
+        // is a = 60, b = 5; half a set of b is not done, and a whole one does not fit.
+        let mut p = lp([1.0, 0.5], [0.0, 0.0], [1.0, 1.0], 65.0, 60.0);
+        p.set = vec![10.0, 10.0];
+        let (x, _) = p.solve_relaxed().unwrap();
+        assert!(
+            (x[0] - 60.0).abs() < 1e-4 && (x[1] - 5.0).abs() < 1e-4,
+            "{x:?}"
+        );
+        assert_eq!(p.round(&x).unwrap(), vec![60, 0]);
+        // With 75 s the relaxed b = 15 is more than a set, and stays.
+        p.budget_s = 75.0;
+        let (x, _) = p.solve_relaxed().unwrap();
+        assert_eq!(p.round(&x).unwrap(), vec![60, 15]);
     }
 
     #[test]
@@ -846,6 +904,7 @@ mod tests {
             budget_s: 600.0,
             min: vec![1500.0, 0.0, 0.0],
             max: vec![2000.0, 600.0, 600.0],
+            set: vec![1.0; 3],
             saturation: 0.0,
         };
         let over = p.over_allowance();
