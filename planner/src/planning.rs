@@ -369,11 +369,7 @@ pub fn decide(
             if !r.over_allowance.is_empty() {
                 notes.push(format!(
                     "the minimum daily activities alone exceed the daily damage allowance of {}: the routine adds no exercise that loads {}",
-                    r.over_allowance
-                        .iter()
-                        .map(|(region, d)| format!("{region} ({d:.2} times)"))
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    crate::routine::over_allowance_list(&r.over_allowance),
                     if r.over_allowance.len() == 1 { "it" } else { "them" }
                 ));
             }

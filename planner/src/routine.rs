@@ -387,9 +387,14 @@ impl Problem {
 
     /// Whether `n` meets every constraint (relative tolerance 1e-9 for rounding).
     pub fn feasible(&self, n: &[f64]) -> bool {
+        self.within(n, &self.bounds())
+    }
+
+    /// [`Self::feasible`] with the damage bounds given (rounding computes them once).
+    fn within(&self, n: &[f64], bounds: &[f64]) -> bool {
         self.damage_of(n)
             .iter()
-            .zip(self.bounds())
+            .zip(bounds)
             .all(|(d, b)| *d <= b * (1.0 + FEASIBLE_REL))
             && self.time_of(n) <= self.budget_s * (1.0 + FEASIBLE_REL)
             && n.iter()
@@ -514,7 +519,8 @@ impl Problem {
                 }
             })
             .collect();
-        if !self.feasible(&n) {
+        let bounds = self.bounds();
+        if !self.within(&n, &bounds) {
             return Err(PlannerError::Optimisation {
                 what: "daily routine (rounding)".into(),
                 status: "rounding down gives no feasible routine".into(),
@@ -537,7 +543,7 @@ impl Problem {
                 }
                 n[i] += step;
                 let gain = (self.objective(&n) - f0) / step;
-                if gain > 1e-12 && self.feasible(&n) && best.is_none_or(|b| gain > b.2) {
+                if gain > 1e-12 && self.within(&n, &bounds) && best.is_none_or(|b| gain > b.2) {
                     best = Some((i, step, gain));
                 }
                 n[i] -= step;
@@ -571,6 +577,14 @@ impl Problem {
         // Whole, non-negative numbers below max ≤ 10000 (validated): exact as u32.
         Ok(n.iter().map(|x| x.max(0.0) as u32).collect())
     }
+}
+
+/// "region (d times), …" of [`Routine::over_allowance`].
+pub fn over_allowance_list(over: &BTreeMap<String, f64>) -> String {
+    over.iter()
+        .map(|(r, d)| format!("{r} ({d:.2} times)"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Builds the problem of a set of candidates (module documentation).
@@ -722,11 +736,7 @@ pub fn compose(
     } else {
         format!(
             "; the minimum daily activities alone exceed the daily damage allowance of {}, so the routine adds nothing there",
-            over_allowance
-                .iter()
-                .map(|(r, d)| format!("{r} ({d:.2} times)"))
-                .collect::<Vec<_>>()
-                .join(", ")
+            over_allowance_list(&over_allowance)
         )
     };
     let share = if relaxed_obj.abs() > 0.0 {
