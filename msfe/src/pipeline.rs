@@ -52,7 +52,8 @@ pub struct PipelineSettings {
     /// The tissue stage takes every n-th pressure frame (and always the last and the one of
     /// the largest load). Default 1.
     pub fe_frame_stride: usize,
-    /// The cartilage structures solved by finite elements.
+    /// The structures solved by finite elements: cartilage, and menisci
+    /// (`medial_meniscus`, `lateral_meniscus`) where the entry has them.
     pub structures: Vec<String>,
     pub fe: SubmodelSettings,
 }
@@ -531,7 +532,8 @@ pub struct TissueResult {
 }
 
 /// The finite element sub-models of `settings.structures` of `entry` under `pressures`,
-/// solved side by side.
+/// solved side by side: cartilage of `material`, menisci of the embedded Kuopio meniscus
+/// ([`crate::fe::kuopio_parameters::kuopio_meniscus`]).
 pub fn tissue_stage(
     entry: &Entry,
     pressures: &JointPressures,
@@ -544,7 +546,12 @@ pub fn tissue_stage(
         .par_iter()
         .map(|s| {
             let started = Instant::now();
-            let sub = build(entry, s, &loads, material.clone(), &settings.fe)?;
+            let material = if crate::fe::meniscus::is_meniscus(s) {
+                crate::fe::kuopio_parameters::kuopio_meniscus()?
+            } else {
+                material.clone()
+            };
+            let sub = build(entry, s, &loads, material, &settings.fe)?;
             // A run that fails is repeated once with steps four times shorter (the
             // automatic stepper then starts below the load changes it could not follow).
             let retry = SubmodelSettings {

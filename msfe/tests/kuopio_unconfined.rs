@@ -35,6 +35,7 @@ fn compress(ramp_s: f64) -> (f64, f64) {
         pressures: vec![PrescribedPressure::drained("lateral")],
         tractions: vec![],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec!["top".into()],
     };
     let settings = SolverSettings {

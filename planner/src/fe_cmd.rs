@@ -44,10 +44,10 @@ pub enum FeVerb {
   kneeplan fe convergence --knee --subject patient.toml --exercise double_leg_squat \\
       --meshes 300x2,1200x3,4800x4 --json")]
     Convergence(ConvergenceArgs),
-    /// The tibial and femoral cartilage of an atlas entry through the cycle of a knee stage
-    /// run (`kneeplan knee simulate`): Kuopio FRPVE cartilage, the contact pressure as
-    /// traction, sealed where loaded and draining elsewhere; fields as `.vtu`, regional
-    /// peaks as CSV and JSON.
+    /// The tibial and femoral cartilage (and, with `--structures`, the menisci) of an atlas
+    /// entry through the cycle of a knee stage run (`kneeplan knee simulate`): Kuopio FRPVE
+    /// cartilage and FRPE menisci, the contact pressure as traction, sealed where loaded and
+    /// draining elsewhere; fields as `.vtu`, regional peaks as CSV and JSON.
     Run(crate::fe_run_cmd::RunArgs),
 }
 
@@ -229,6 +229,10 @@ pub struct ConvergenceArgs {
         default_value = "300x2,600x2,1200x3,2400x4"
     )]
     pub meshes: Vec<KneeMesh>,
+    /// The structures the tissue stage solves (default: the planner's, tibial and femoral
+    /// cartilage; the menisci are `medial_meniscus`, `lateral_meniscus`).
+    #[arg(long, requires = "knee", value_delimiter = ',')]
+    pub structures: Vec<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -469,6 +473,9 @@ fn knee_convergence(args: &ConvergenceArgs) -> Result<ExitCode> {
     for m in meshes {
         pb.set_message(format!("tissue stage at {m}"));
         let mut s = p.clone();
+        if !args.structures.is_empty() {
+            s.structures.clone_from(&args.structures);
+        }
         s.fe.elements = m.elements;
         s.fe.layers = m.layers;
         let t = Instant::now();

@@ -26,7 +26,9 @@ pub struct RunArgs {
     /// Output folder of `kneeplan knee simulate` (its knee_pressure.json).
     #[arg(long)]
     pub joint: PathBuf,
-    /// Cartilage surfaces to solve.
+    /// Structures to solve: cartilage (`tibial_cartilage`, `femoral_cartilage`,
+    /// `patellar_cartilage`) and menisci (`medial_meniscus`, `lateral_meniscus`, on springs
+    /// to the tibia; see msfe::fe::meniscus).
     #[arg(
         long,
         value_delimiter = ',',
@@ -63,7 +65,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         elements: args.elements,
         ..SubmodelSettings::default()
     };
-    let material = msfe::fe::kuopio_parameters::kuopio_cartilage()?;
+    let cartilage = msfe::fe::kuopio_parameters::kuopio_cartilage()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut summaries = Vec::new();
@@ -71,7 +73,13 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         "structure,layer,region,metric,peak_p95,peak_p95_time_s,peak_max,mean_at_peak\n",
     );
     for structure in &args.structures {
-        let sub = build(&entry, structure, &pressures, material.clone(), &settings)?;
+        let meniscus = msfe::fe::meniscus::is_meniscus(structure);
+        let material = if meniscus {
+            msfe::fe::kuopio_parameters::kuopio_meniscus()?
+        } else {
+            cartilage.clone()
+        };
+        let sub = build(&entry, structure, &pressures, material, &settings)?;
         let dir = args.out.join(structure);
         std::fs::create_dir_all(&dir)?;
         let bar = indicatif::ProgressBar::new(sub.times.len() as u64);
@@ -154,6 +162,11 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         )?;
         summaries.push(serde_json::json!({
             "structure": structure,
+            "material": if meniscus {
+                "Kuopio FRPE meniscus (msfe/data/fe/kuopio_meniscus.toml)"
+            } else {
+                "Kuopio FRPVE cartilage (msfe/data/fe/kuopio_cartilage.toml)"
+            },
             "elements": sub.volume.elements.len(),
             "nodes": sub.model.mesh.nodes.len(),
             "equations": res.run.equations,
@@ -171,7 +184,6 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
     let summary = serde_json::json!({
         "entry": args.entry,
         "joint": args.joint.display().to_string(),
-        "material": "Kuopio FRPVE cartilage (msfe/data/fe/kuopio_cartilage.toml)",
         "structures": summaries,
         "outputs": ["<structure>.pvd", "<structure>/step_*.vtu", "<structure>_regions.json", "regions_peaks.csv"],
     });

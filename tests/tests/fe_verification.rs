@@ -191,6 +191,7 @@ fn a_cartilage_sheet_from_atlas_carries_a_surface_load() {
             curve: LoadCurve::ramp_hold(1.0),
         }],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec!["bone".into()],
     };
     let settings = SolverSettings {

@@ -5,7 +5,7 @@
 //! parallel (rayon) and scattered through precomputed positions.
 
 use faer::sparse::SymbolicSparseColMat;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::biphasic::{
@@ -44,6 +44,15 @@ struct FaceLoad {
     value: f64,
 }
 
+/// An elastic foundation's face: its constant stiffness (3m × 3m, row-major, node-major
+/// over x, y, z) and the foundation it belongs to.
+#[derive(Clone, Debug)]
+struct FoundationFace {
+    foundation: usize,
+    nodes: Vec<usize>,
+    k: Vec<f64>,
+}
+
 /// Where a failed evaluation happened.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InvertedElement {
@@ -73,6 +82,8 @@ pub struct Assembler {
     face_positions: Vec<Vec<u32>>,
     films: Vec<FilmLoad>,
     film_positions: Vec<Vec<u32>>,
+    springs: Vec<FoundationFace>,
+    spring_positions: Vec<Vec<u32>>,
     face_rules: [Vec<ShapePoint>; 2],
 }
 
@@ -160,6 +171,23 @@ impl Assembler {
                 }
             }
         }
+        let face_rules = [FaceKind::Quad4.rule(), FaceKind::Tri3.rule()];
+        let mut springs = Vec::new();
+        for (fi_, fd) in model.foundations.iter().enumerate() {
+            for (fi, f) in mesh.face_set(&fd.face_set)?.iter().enumerate() {
+                let (kn, kt) = (fd.normal_stiffness.at(fi), fd.tangential_stiffness.at(fi));
+                if kn == 0.0 && kt == 0.0 {
+                    continue;
+                }
+                let x: Vec<Vector3<f64>> = f.nodes.iter().map(|&a| mesh.nodes[a]).collect();
+                let rule = &face_rules[if f.kind == FaceKind::Quad4 { 0 } else { 1 }];
+                springs.push(FoundationFace {
+                    foundation: fi_,
+                    nodes: f.nodes.clone(),
+                    k: foundation_stiffness(rule, &x, kn, kt),
+                });
+            }
+        }
         // Node graph of the elements and loaded faces, then the dof pattern.
         let mut adj: Vec<Vec<u32>> = vec![Vec::new(); nn];
         let groups = mesh
@@ -210,7 +238,9 @@ impl Assembler {
             face_positions: Vec::new(),
             films,
             film_positions: Vec::new(),
-            face_rules: [FaceKind::Quad4.rule(), FaceKind::Tri3.rule()],
+            springs,
+            spring_positions: Vec::new(),
+            face_rules,
         };
         asm.positions = mesh
             .elements
@@ -226,6 +256,11 @@ impl Assembler {
             .films
             .iter()
             .map(|f| asm.scatter_positions(&f.nodes, 3, 1, DOFS_PER_NODE))
+            .collect();
+        asm.spring_positions = asm
+            .springs
+            .iter()
+            .map(|f| asm.scatter_positions(&f.nodes, 0, 3, DOFS_PER_NODE))
             .collect();
         Ok(asm)
     }
@@ -459,7 +494,41 @@ impl Assembler {
                 }
             }
         }
+        // Elastic foundations: K_f u on the momentum rows.
+        for (f, pos) in self.springs.iter().zip(&self.spring_positions) {
+            let nd = 3 * f.nodes.len();
+            for r in 0..nd {
+                let v: f64 = (0..nd)
+                    .map(|c| f.k[r * nd + c] * u[f.nodes[c / 3]][c % 3])
+                    .sum();
+                residual[DOFS_PER_NODE * f.nodes[r / 3] + r % 3] += v;
+                su += v * v;
+            }
+            if let Some(v) = values.as_deref_mut() {
+                for (&q, k) in pos.iter().zip(&f.k) {
+                    if q != NONE {
+                        v[q as usize] += k;
+                    }
+                }
+            }
+        }
         Ok((su.sqrt(), sp.sqrt()))
+    }
+
+    /// The total force each of the model's elastic foundations exerts on the body at the
+    /// displacements `u` [N]: −Σ K_f u over its faces.
+    pub fn foundation_forces(&self, model: &Model, u: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        let mut out = vec![Vector3::zeros(); model.foundations.len()];
+        for f in &self.springs {
+            let nd = 3 * f.nodes.len();
+            for r in 0..nd {
+                let v: f64 = (0..nd)
+                    .map(|c| f.k[r * nd + c] * u[f.nodes[c / 3]][c % 3])
+                    .sum();
+                out[f.foundation][r % 3] -= v;
+            }
+        }
+        out
     }
 
     /// The Gauss-point outputs of every element at a converged state; `state_prev` holds
@@ -503,5 +572,97 @@ impl Assembler {
                 )
             })
             .collect()
+    }
+}
+
+/// The stiffness ∫ N_a N_b (k_n n⊗n + k_t (I − n⊗n)) dA of one face at reference nodes
+/// `x` (3m × 3m, row-major, node-major), n the unit normal at each face point.
+fn foundation_stiffness(rule: &[ShapePoint], x: &[Vector3<f64>], kn: f64, kt: f64) -> Vec<f64> {
+    let m = x.len();
+    let nd = 3 * m;
+    let mut k = vec![0.0; nd * nd];
+    for sp in rule {
+        let mut xs = Vector3::zeros();
+        let mut xt = Vector3::zeros();
+        for (xc, dc) in x.iter().zip(&sp.dn) {
+            xs += xc * dc.x;
+            xt += xc * dc.y;
+        }
+        let a = xs.cross(&xt);
+        let da = a.norm() * sp.weight;
+        let n = a / a.norm();
+        let kp = n * n.transpose() * (kn - kt) + Matrix3::identity() * kt;
+        for i in 0..m {
+            for j in 0..m {
+                let w = sp.n[i] * sp.n[j] * da;
+                for r in 0..3 {
+                    for c in 0..3 {
+                        k[(3 * i + r) * nd + 3 * j + c] += w * kp[(r, c)];
+                    }
+                }
+            }
+        }
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn foundation_stiffness_of_a_unit_square_by_hand() {
+        // The unit square in the xy plane, normal +z: a uniform displacement d gives the
+        // total force (k_t d_x, k_t d_y, k_n d_z) · area, the shape functions summing to 1.
+        let x = [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(2.0, 0.0, 0.0),
+            Vector3::new(2.0, 1.5, 0.0),
+            Vector3::new(0.0, 1.5, 0.0),
+        ];
+        let (kn, kt) = (7.0, 0.3);
+        let k = foundation_stiffness(&FaceKind::Quad4.rule(), &x, kn, kt);
+        let d = Vector3::new(0.1, -0.2, 0.05);
+        let mut total = Vector3::zeros();
+        for r in 0..12 {
+            total[r % 3] += (0..12).map(|c| k[r * 12 + c] * d[c % 3]).sum::<f64>();
+        }
+        let want = Vector3::new(kt * d.x, kt * d.y, kn * d.z) * 3.0;
+        // Gauss quadrature of bilinear products is exact: round-off only.
+        assert!(
+            (total - want).norm() < 1e-12 * want.norm(),
+            "{total} {want}"
+        );
+        // Symmetric and consistent (not lumped): A/9 on a node's own normal entry, A/36
+        // between opposite corners.
+        for r in 0..12 {
+            for c in 0..12 {
+                assert!((k[r * 12 + c] - k[c * 12 + r]).abs() < 1e-14);
+            }
+        }
+        assert!((k[2 * 12 + 2] - kn * 3.0 / 9.0).abs() < 1e-12);
+        assert!((k[2 * 12 + 3 * 2 + 2] - kn * 3.0 / 36.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_inclined_triangle_takes_its_own_normal() {
+        // A triangle in the plane x = z: a displacement along its normal meets k_n, one in
+        // its plane k_t.
+        let x = [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 1.0),
+            Vector3::new(0.0, 1.0, 0.0),
+        ];
+        let area = 0.5 * (x[1] - x[0]).cross(&(x[2] - x[0])).norm();
+        let n = (x[1] - x[0]).cross(&(x[2] - x[0])).normalize();
+        let (kn, kt) = (5.0, 0.5);
+        let k = foundation_stiffness(&FaceKind::Tri3.rule(), &x, kn, kt);
+        for (d, stiffness) in [(n, kn), (Vector3::y(), kt)] {
+            let mut total = Vector3::zeros();
+            for r in 0..9 {
+                total[r % 3] += (0..9).map(|c| k[r * 9 + c] * d[c % 3]).sum::<f64>();
+            }
+            assert!((total - d * stiffness * area).norm() < 1e-12, "{total}");
+        }
     }
 }

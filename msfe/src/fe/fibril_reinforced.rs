@@ -389,6 +389,7 @@ mod tests {
             fibril: ElasticFibril::new(ElasticFibrilParameters {
                 e0: 20.0,
                 e_eps: 100.0,
+                toe_strain: 0.0,
             })
             .unwrap(),
         }

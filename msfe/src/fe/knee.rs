@@ -21,7 +21,9 @@
 //!   pressure distribution is not the one the FE tissue would take.
 //! * Each cartilage is solved on its own; tibiofemoral sliding enters only through the moving
 //!   pressure map, and there is no friction (no shear traction).
-//! * Menisci are not loaded here: the knee stage's models have no meniscal contact pairs yet.
+//! * The menisci ([`super::meniscus`]) are solved on their own as well, on springs to the
+//!   tibia; what they carry is not passed on to the tibial cartilage's sub-model, whose load
+//!   is the tibiofemoral pair's alone.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -34,6 +36,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::material::Biphasic;
+use super::meniscus::MeniscusSupport;
 use super::mesh::Mesh;
 use super::metrics::TissueMetrics;
 use super::model::{
@@ -256,6 +259,8 @@ pub struct SubmodelSettings {
     /// etol 1e-10 in 0.55–0.6 of the time (the difference is mostly the viscoelastic
     /// fibrils' time steps, which follow the iteration counts).
     pub newton: NewtonSettings,
+    /// How a meniscus is held (meniscus sub-models only).
+    pub meniscus: MeniscusSupport,
 }
 
 impl Default for SubmodelSettings {
@@ -268,6 +273,7 @@ impl Default for SubmodelSettings {
             dt_max: 0.01,
             ramp_s: 0.05,
             newton: NewtonSettings::febio_criteria(),
+            meniscus: MeniscusSupport::default(),
         }
     }
 }
@@ -303,8 +309,9 @@ fn hat(times: &[f64], k: usize) -> Result<LoadCurve> {
     LoadCurve::new(pts)
 }
 
-/// Builds the sub-model of `structure` (`tibial_cartilage`, `femoral_cartilage`, …) of
-/// `entry`, loaded by `pressures` (the knee stage's, on this entry), of material `material`.
+/// Builds the sub-model of `structure` (`tibial_cartilage`, `femoral_cartilage`, …, or a
+/// meniscus, `medial_meniscus` or `lateral_meniscus`: [`super::meniscus`]) of `entry`,
+/// loaded by `pressures` (the knee stage's, on this entry), of material `material`.
 pub fn build(
     entry: &Entry,
     structure: &str,
@@ -312,13 +319,20 @@ pub fn build(
     material: Biphasic,
     settings: &SubmodelSettings,
 ) -> Result<Submodel> {
+    if super::meniscus::is_meniscus(structure) {
+        return super::meniscus::build(entry, structure, pressures, material, settings);
+    }
     let atlas_err = |e: atlas::AtlasError| MsfeError::Invalid(e.to_string());
     let surface = entry.mesh(structure).map_err(atlas_err)?;
     let bone_name = atlas::entry::BONE_OF
         .iter()
         .find(|(c, _)| *c == structure)
         .map(|(_, b)| *b)
-        .ok_or_else(|| MsfeError::Invalid(format!("{structure}: not a cartilage with a bone")))?;
+        .ok_or_else(|| {
+            MsfeError::Invalid(format!(
+                "{structure}: not a cartilage with a bone nor a meniscus"
+            ))
+        })?;
     let bone = entry.mesh(bone_name).map_err(atlas_err)?;
     let per_triangle = pressures.on_structure(structure, &entry.meshes)?;
     let vs = VolumeSettings {
@@ -329,7 +343,49 @@ pub fn build(
     let vm = atlas::volume::extrude(surface, Some(bone), &vs, structure).map_err(atlas_err)?;
     let mut mesh = Mesh::from_volume(&vm, 0, Vector3::y())?;
     mesh.name = format!("{} {structure}: {}", entry.manifest.id, mesh.name);
+    let (face_pressure, nearest) = articular_pressures(surface, &vm, &per_triangle)?;
+    let (t0, times) = model_times(pressures, settings);
+    let (tractions, drainage) = surface_loads(&face_pressure, &times, settings)?;
+    let model = Model {
+        mesh,
+        materials: vec![material],
+        displacements: (0..3)
+            .map(|c| PrescribedDisplacement::fixed("bone", c))
+            .collect(),
+        pressures: Vec::new(),
+        tractions,
+        drainage,
+        foundations: Vec::new(),
+        reaction_sets: vec!["bone".into()],
+    };
+    model.check()?;
+    let element_regions = element_regions(entry, structure, &vm, &nearest)?;
+    Ok(Submodel {
+        structure: structure.to_string(),
+        model,
+        volume: vm,
+        times,
+        t0,
+        face_pressure,
+        element_regions,
+    })
+}
 
+/// Per frame, the pressure on each FE articular face [MPa]; per FE face, its nearest entry
+/// triangle.
+pub(super) type FacePressures = (Vec<Vec<f64>>, Vec<Option<usize>>);
+
+/// The pressure on each FE articular face of `vm` at each frame [MPa], from the pressure
+/// on each triangle of the entry's `surface` (`per_triangle`, per frame); and, per FE face,
+/// the entry triangle nearest its centroid. Each entry triangle gives its force to the FE
+/// face nearest its centroid, spread over that face's area (the total force is kept); FE
+/// faces that receive none sample the nearest entry triangle.
+pub(super) fn articular_pressures(
+    surface: &TriMesh,
+    vm: &VolumeMesh,
+    per_triangle: &[Vec<f64>],
+) -> Result<FacePressures> {
+    let atlas_err = |e: atlas::AtlasError| MsfeError::Invalid(e.to_string());
     // FE articular faces ↔ the entry's triangles (entry frame, metres).
     let nv = vm.nodes.len() / (vm.layers + 1);
     let fe_surface = TriMesh {
@@ -350,9 +406,6 @@ pub fn build(
     let fe_bvh = Bvh::new(&fe_surface.vertices, &fe_surface.triangles).map_err(atlas_err)?;
     let entry_bvh = Bvh::new(&surface.vertices, &surface.triangles).map_err(atlas_err)?;
     let far = 1.0;
-    // Each entry triangle gives its force to the FE face nearest its centroid, spread over
-    // that face's area (the total force is kept); FE faces that receive none sample the
-    // nearest entry triangle.
     let owner: Vec<Option<usize>> = surface
         .triangles
         .iter()
@@ -399,14 +452,30 @@ pub fn build(
                 .collect()
         })
         .collect();
+    Ok((face_pressure, nearest))
+}
 
-    // Loads, drainage and supports, frame by frame.
+/// The model's t = 0 in the knee stage's clock, and the frame times in the model's clock
+/// (the first after the ramp) [s].
+pub(super) fn model_times(
+    pressures: &JointPressures,
+    settings: &SubmodelSettings,
+) -> (f64, Vec<f64>) {
     let t0 = pressures.frames[0].time - settings.ramp_s;
-    let times: Vec<f64> = pressures.frames.iter().map(|f| f.time - t0).collect();
+    (t0, pressures.frames.iter().map(|f| f.time - t0).collect())
+}
+
+/// The articular face set's loads, frame by frame: the pressure as a follower traction, and
+/// a drainage film open where a face is unloaded.
+pub(super) fn surface_loads(
+    face_pressure: &[Vec<f64>],
+    times: &[f64],
+    settings: &SubmodelSettings,
+) -> Result<(Vec<NormalTraction>, Vec<DrainageFilm>)> {
     let mut tractions = Vec::new();
     let mut films = Vec::new();
     for (k, p) in face_pressure.iter().enumerate() {
-        let curve = hat(&times, k)?;
+        let curve = hat(times, k)?;
         tractions.push(NormalTraction {
             face_set: "articular".into(),
             value: SetValues::PerMember(p.iter().map(|v| -v).collect()),
@@ -428,20 +497,17 @@ pub fn build(
             curve,
         });
     }
-    let model = Model {
-        mesh,
-        materials: vec![material],
-        displacements: (0..3)
-            .map(|c| PrescribedDisplacement::fixed("bone", c))
-            .collect(),
-        pressures: Vec::new(),
-        tractions,
-        drainage: films,
-        reaction_sets: vec!["bone".into()],
-    };
-    model.check()?;
+    Ok((tractions, films))
+}
 
-    // Regions of the entry's triangles, carried to the FE faces and down their columns.
+/// The regions of `structure`'s triangles in `entry`, carried to the FE articular faces
+/// (through `nearest`) and down their columns: per region layer, per element.
+pub(super) fn element_regions(
+    entry: &Entry,
+    structure: &str,
+    vm: &VolumeMesh,
+    nearest: &[Option<usize>],
+) -> Result<Vec<(String, Vec<Option<String>>)>> {
     let plateau = entry.manifest.landmarks.tibial.ok_or_else(|| {
         MsfeError::Invalid(format!(
             "atlas entry '{}' has no tibial plateau frame to place its regions",
@@ -449,7 +515,7 @@ pub fn build(
         ))
     })?;
     let scheme = atlas::regions::RegionScheme::default_scheme();
-    let element_regions = scheme
+    Ok(scheme
         .assign_in(
             structure,
             &entry.meshes,
@@ -468,16 +534,7 @@ pub fn build(
                 .collect();
             (layer, per_element)
         })
-        .collect();
-    Ok(Submodel {
-        structure: structure.to_string(),
-        model,
-        volume: vm,
-        times,
-        t0,
-        face_pressure,
-        element_regions,
-    })
+        .collect())
 }
 
 /// The tissue response of one cartilage through the cycle.
@@ -491,7 +548,8 @@ pub struct SubmodelResults {
     pub elements: Vec<Vec<TissueMetrics>>,
     /// Per region layer, the regional series.
     pub regions: BTreeMap<String, RegionalResults>,
-    /// Largest bone reaction over the steps [N] (the load the layer carried).
+    /// Largest support force over the steps [N] (the load the layer carried): the bone
+    /// interface's reaction, or a meniscus's springs'.
     pub peak_reaction_n: f64,
     pub run: RunSummary,
 }
@@ -528,7 +586,9 @@ pub fn solve(
                 TissueMetrics::mean(&m)
             })
             .collect();
-        peak_reaction = peak_reaction.max(step.reactions.first().map_or(0.0, |r| r.norm()));
+        // The supports' force: the fixed bone interface's reaction, or the springs'.
+        let support: Vector3<f64> = step.reactions.iter().chain(step.foundation_forces).sum();
+        peak_reaction = peak_reaction.max(support.norm());
         observer(step, &per_element)?;
         time.push(sub.t0 + step.time);
         elements.push(per_element);

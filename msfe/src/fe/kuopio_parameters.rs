@@ -60,6 +60,10 @@ pub struct FibrilSection {
     /// [MPa·s], > 0; FRPVE only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta: Option<f64>,
+    /// Toe strain ε_t [-] in [0, 0.1); FRPE only, default 0 (see
+    /// [`super::wilson_fibril::ElasticFibrilParameters::toe_strain`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub toe_strain: Option<f64>,
 }
 
 /// `[permeability]`: k = k₀ J^M.
@@ -140,7 +144,23 @@ impl TissueParameters {
             };
             Misfit { table, error: e }
         })?;
-        let FibrilSection { e0, e_eps, eta } = self.fibril;
+        let FibrilSection {
+            e0,
+            e_eps,
+            eta,
+            toe_strain,
+        } = self.fibril;
+        if let (TissueModel::Frpve, Some(t)) = (self.model, toe_strain) {
+            return Err(Misfit {
+                table: "fibril",
+                error: MsfeError::InvalidParameter {
+                    component: "fibril".into(),
+                    parameter: "toe_strain",
+                    value: t,
+                    expected: "no toe_strain: model frpve's viscoelastic fibrils have none".into(),
+                },
+            });
+        }
         let solid: Arc<dyn Solid> = match (self.model, eta) {
             (TissueModel::Frpve, Some(eta)) => Arc::new(FibrilReinforced {
                 matrix,
@@ -151,8 +171,12 @@ impl TissueParameters {
             (TissueModel::Frpe, None) => Arc::new(FibrilReinforced {
                 matrix,
                 network,
-                fibril: ElasticFibril::new(ElasticFibrilParameters { e0, e_eps })
-                    .map_err(within("fibril"))?,
+                fibril: ElasticFibril::new(ElasticFibrilParameters {
+                    e0,
+                    e_eps,
+                    toe_strain: toe_strain.unwrap_or(0.0),
+                })
+                .map_err(within("fibril"))?,
             }),
             (model, eta) => {
                 return Err(Misfit {
@@ -338,6 +362,13 @@ mod tests {
         let cases = [
             ("nu_m = 0.15", "nu_m = 0.5", "nu_m", "[matrix]"),
             ("eta = 1062.0", "eta = 0.0", "eta", "[fibril]"),
+            // A toe region belongs to the elastic fibrils only.
+            (
+                "eta = 1062.0",
+                "eta = 1062.0\ntoe_strain = 0.01",
+                "toe_strain",
+                "[fibril]",
+            ),
             ("e_eps = 150.0", "e_eps = -1.0", "e_eps", "[fibril]"),
             (
                 "deep_start = 0.65",

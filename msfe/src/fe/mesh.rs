@@ -475,7 +475,7 @@ pub fn jacobian(x: &[Vector3<f64>], dn: &[Vector3<f64>]) -> Matrix3<f64> {
 
 /// Orthonormal axes (a, n × a, n) with n along `normal` and a along `hint` projected
 /// normal to n; `None` for a zero normal.
-fn frame_from(normal: &Vector3<f64>, hint: &Vector3<f64>) -> Option<Matrix3<f64>> {
+pub(crate) fn frame_from(normal: &Vector3<f64>, hint: &Vector3<f64>) -> Option<Matrix3<f64>> {
     let n = normal.try_normalize(1e-300)?;
     let project = |h: &Vector3<f64>| (h - n * n.dot(h)).try_normalize(1e-6);
     let a = project(hint)

@@ -20,6 +20,7 @@
 //! * [`solver`]: Newton–Raphson and automatic time stepping.
 //! * [`metrics`]: the tissue-level quantities reported per element.
 //! * [`knee`]: the knee sub-model: an entry's cartilage driven by the knee stage's pressures.
+//! * [`meniscus`]: the menisci of the knee sub-model, on springs to the tibia.
 //! * [`mow_1980`]: confined compression (relaxation and creep), linear biphasic theory.
 //! * [`terzaghi_1923`]: one-dimensional consolidation.
 //! * [`armstrong_1984`]: unconfined compression of a linear biphasic disk.
@@ -36,6 +37,7 @@ pub mod knee;
 pub mod kuopio_parameters;
 pub mod linear;
 pub mod material;
+pub mod meniscus;
 pub mod mesh;
 pub mod metrics;
 pub mod model;

@@ -4,6 +4,12 @@
 //! Boundary conditions by default: every node's displacement and pressure are free, which
 //! leaves a surface traction-free and impermeable (w · n = 0, the natural condition of the
 //! u–p form). A prescribed pressure (p = 0: free draining) replaces it on a node set.
+//!
+//! An elastic foundation on a face set supports a surface on springs to a fixed ground, in
+//! the reference configuration: the traction on the body is t = −K u with
+//! K = k_n n⊗n + k_t (I − n⊗n), n the reference outward normal, k_n and k_t per unit
+//! reference area [N/mm³]. Small displacements of the supported surface are assumed (the
+//! springs neither rotate nor slide with it), so its stiffness ∫ N_a N_b K dA is constant.
 
 use serde::{Deserialize, Serialize};
 
@@ -181,6 +187,15 @@ pub struct DrainageFilm {
     pub curve: LoadCurve,
 }
 
+/// Springs from a face set to the fixed ground (see the module docs): normal stiffness k_n
+/// and tangential stiffness k_t per unit reference area [N/mm³], per face or uniform, ≥ 0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ElasticFoundation {
+    pub face_set: String,
+    pub normal_stiffness: SetValues,
+    pub tangential_stiffness: SetValues,
+}
+
 /// A biphasic problem.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -191,6 +206,7 @@ pub struct Model {
     pub pressures: Vec<PrescribedPressure>,
     pub tractions: Vec<NormalTraction>,
     pub drainage: Vec<DrainageFilm>,
+    pub foundations: Vec<ElasticFoundation>,
     /// Node sets whose total reaction force is reported each step.
     pub reaction_sets: Vec<String>,
 }
@@ -246,6 +262,25 @@ impl Model {
                     "drainage film on '{}': a negative conductance (expected ≥ 0 mm³/(N·s))",
                     d.face_set
                 )));
+            }
+        }
+        for f in &self.foundations {
+            let faces = self.mesh.face_set(&f.face_set)?;
+            for (what, v) in [
+                ("elastic foundation (normal)", &f.normal_stiffness),
+                ("elastic foundation (tangential)", &f.tangential_stiffness),
+            ] {
+                v.check(what, &f.face_set, faces.len())?;
+                let negative = match v {
+                    SetValues::Uniform(x) => *x < 0.0,
+                    SetValues::PerMember(x) => x.iter().any(|y| *y < 0.0),
+                };
+                if negative {
+                    return Err(MsfeError::Invalid(format!(
+                        "{what} on '{}': a negative stiffness (expected ≥ 0 N/mm³)",
+                        f.face_set
+                    )));
+                }
             }
         }
         for r in &self.reaction_sets {

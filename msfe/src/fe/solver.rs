@@ -186,6 +186,8 @@ pub struct StepResult<'a> {
     pub state: &'a [f64],
     /// Total reaction force on each of the model's reaction sets [N].
     pub reactions: &'a [Vector3<f64>],
+    /// Total force each of the model's elastic foundations exerts on the body [N].
+    pub foundation_forces: &'a [Vector3<f64>],
     model: &'a Model,
     asm: &'a Assembler,
     state_before: &'a [f64],
@@ -462,6 +464,7 @@ impl<'m> Solver<'m> {
             self.p_prev.clone_from(&self.p);
             std::mem::swap(&mut self.state, &mut self.state_next);
             let reactions = self.reactions();
+            let foundation_forces = self.asm.foundation_forces(self.model, &self.u);
             observer(&StepResult {
                 step,
                 time: self.time,
@@ -471,6 +474,7 @@ impl<'m> Solver<'m> {
                 p: &self.p,
                 state: &self.state,
                 reactions: &reactions,
+                foundation_forces: &foundation_forces,
                 model: self.model,
                 asm: &self.asm,
                 state_before: &self.state_next,
@@ -780,7 +784,9 @@ mod tests {
     use super::*;
     use crate::fe::material::{Biphasic, DepthProfile};
     use crate::fe::mesh::Mesh;
-    use crate::fe::model::{NormalTraction, PrescribedDisplacement, PrescribedPressure, SetValues};
+    use crate::fe::model::{
+        ElasticFoundation, NormalTraction, PrescribedDisplacement, PrescribedPressure, SetValues,
+    };
     use crate::fe::neo_hookean::{NeoHookean, NeoHookeanParameters};
     use crate::fe::permeability::StrainDependentPermeability;
 
@@ -842,13 +848,20 @@ mod tests {
                 curve: LoadCurve::ramp_hold(2.0),
             }],
             drainage: Vec::new(),
+            foundations: Vec::new(),
             reaction_sets: vec!["bottom".into()],
         }
     }
 
     #[test]
     fn assembled_tangent_matches_finite_differences_of_the_residual() {
-        let model = mixed_model();
+        let mut model = mixed_model();
+        // Springs on the loaded top as well, so that their stiffness is checked too.
+        model.foundations.push(ElasticFoundation {
+            face_set: "top".into(),
+            normal_stiffness: SetValues::Uniform(0.7),
+            tangential_stiffness: SetValues::Uniform(0.2),
+        });
         let settings = SolverSettings {
             time: TimeSettings::fixed(0.5, 1.0),
             newton: NewtonSettings::default(),
@@ -963,6 +976,77 @@ mod tests {
         assert!((times[1].1 - (0.3 + 0.2 * 0.7)).abs() < 1e-12, "{times:?}");
         // Equilibrium to the Newton tolerance (1e-6 on the displacements).
         assert!(balance < 1e-6, "{balance}");
+    }
+
+    #[test]
+    fn a_column_on_an_elastic_foundation_sinks_by_the_load_over_its_stiffness() {
+        // A 1 mm cube of neo-Hookean ν = 0 (laterally free: uniaxial stress, no lateral
+        // stretch, so the loaded area stays 1 mm²) on springs k_n = 0.5, k_t = 0.1 N/mm³,
+        // pressed by 0.02 MPa on top and drained there. Drained equilibrium: the base sinks
+        // uniformly by p/k_n = 0.04 mm and the springs carry p A = 0.02 N.
+        let mesh = Mesh::block(1, 1, 2, Vector3::new(1.0, 1.0, 1.0));
+        let mat = Biphasic {
+            solid: Arc::new(
+                NeoHookean::new(NeoHookeanParameters {
+                    young: 1.0,
+                    poisson: 0.0,
+                })
+                .unwrap(),
+            ),
+            permeability: Arc::new(StrainDependentPermeability::new(0.1, 0.0).unwrap()),
+            solid_fraction: DepthProfile::constant(0.2),
+        };
+        let model = Model {
+            mesh,
+            materials: vec![mat],
+            displacements: Vec::new(),
+            pressures: vec![PrescribedPressure::drained("top")],
+            tractions: vec![NormalTraction {
+                face_set: "top".into(),
+                value: SetValues::Uniform(-0.02),
+                curve: LoadCurve::ramp_hold(1.0),
+            }],
+            drainage: Vec::new(),
+            foundations: vec![ElasticFoundation {
+                face_set: "bottom".into(),
+                normal_stiffness: SetValues::Uniform(0.5),
+                tangential_stiffness: SetValues::Uniform(0.1),
+            }],
+            reaction_sets: Vec::new(),
+        };
+        let settings = SolverSettings {
+            // Consolidation time h²/(H_A k) = 1/(1 · 0.1) = 10 s: 200 s is drained.
+            time: TimeSettings {
+                t_end: 200.0,
+                dt_initial: 0.1,
+                dt_min: 1e-4,
+                dt_max: LoadCurve::constant(20.0),
+                optimal_iterations: 8,
+                must_points: Vec::new(),
+            },
+            newton: NewtonSettings::default(),
+        };
+        let mut solver = Solver::new(&model, settings).unwrap();
+        let mut last = (Vector3::zeros(), Vec::new());
+        solver
+            .run(|s| {
+                last = (s.foundation_forces[0], s.u.to_vec());
+                Ok(())
+            })
+            .unwrap();
+        let (force, u) = last;
+        // Drained to e^(−π² 200/40) of the load and Newton's 1e-6: 1e-6 of the values.
+        assert!(
+            (force - Vector3::new(0.0, 0.0, 0.02)).norm() < 1e-6 * 0.02,
+            "{force}"
+        );
+        for &n in model.mesh.node_set("bottom").unwrap() {
+            assert!(
+                (u[n] - Vector3::new(0.0, 0.0, -0.04)).norm() < 1e-6 * 0.04,
+                "{}",
+                u[n]
+            );
+        }
     }
 
     /// A neo-Hookean solid that integrates time in its one internal variable.

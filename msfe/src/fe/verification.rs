@@ -154,6 +154,7 @@ pub fn confined_column(nz: usize, height: f64, material: Biphasic, load: Confine
         pressures: vec![PrescribedPressure::drained("top")],
         tractions,
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec!["top".into(), "bottom".into()],
     }
 }
@@ -401,6 +402,7 @@ pub fn armstrong_model(nr: usize, ntheta: usize) -> Result<(Model, UnconfinedDis
         pressures: vec![PrescribedPressure::drained("lateral")],
         tractions: vec![],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec!["top".into()],
     };
     Ok((model, disk))
@@ -475,6 +477,7 @@ pub fn febio_block(nx: usize, ny: usize, nz: usize) -> Result<(Model, SolverSett
         pressures: vec![PrescribedPressure::drained("lateral")],
         tractions: vec![],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec!["top".into()],
     };
     let settings = SolverSettings {
@@ -569,6 +572,7 @@ fn drained_patch(wedges: bool, progress: Progress<'_>) -> Result<Outcome> {
         pressures: vec![PrescribedPressure::drained("all")],
         tractions: vec![],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec![],
         mesh,
     };
@@ -622,6 +626,7 @@ fn undrained_patch(wedges: bool, progress: Progress<'_>) -> Result<Outcome> {
             curve: LoadCurve::ramp_hold(1.0),
         }],
         drainage: Vec::new(),
+        foundations: Vec::new(),
         reaction_sets: vec![],
         mesh,
     };

@@ -13,7 +13,13 @@
 //! The fibril carries nothing in compression: P = 0 and dP/dε = 0 for ε ≤ 0.
 //!
 //! * [`ElasticFibril`] (FRPE): P = (E₀ + E_ε ε) ε, the strain energy per reference volume
-//!   being w(λ) = E₀(λ ln λ − λ + 1) + E_ε(λ ln²λ − 2λ ln λ + 2λ − 2).
+//!   being w(λ) = E₀(λ ln λ − λ + 1) + E_ε(λ ln²λ − 2λ ln λ + 2λ − 2). With a toe strain
+//!   ε_t > 0 (a departure, off by default) E₀ε becomes E₀ g(ε), g = ε²/(2ε_t) below ε_t and
+//!   ε − ε_t/2 above (the same slope E₀ beyond the toe, reached with a continuous tangent):
+//!   a stiff fibril (the meniscus's, 300 times its matrix) otherwise switches its tangent
+//!   between 0 and E₀ at ε = 0, and Newton iterations on a fibril at the switch chatter at
+//!   any step size. Collagen has such a toe region (the crimp straightening). The energy is
+//!   w = ∫₀^ε P(e) eᵉ de, in closed form from ∫ e eᵉ = eᵉ(e − 1) and ∫ e² eᵉ = eᵉ(e² − 2e + 2).
 //! * [`ViscoelasticFibril`] (FRPVE): a nonlinear spring E_ε ε² in parallel with a linear spring
 //!   E₀ in series with a linear dashpot η (standard linear solid):
 //!   P = E_ε ε² + E₀(ε − ε_v), η dε_v/dt = E₀(ε − ε_v) in tension. The internal strain ε_v
@@ -63,7 +69,7 @@ pub trait FibrilLaw: Send + Sync + std::fmt::Debug {
     fn respond(&self, eps: f64, dt: f64, prev: &[f64], next: &mut [f64]) -> (f64, f64);
 }
 
-/// E₀ and E_ε of an elastic fibril.
+/// E₀, E_ε and the toe strain of an elastic fibril.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ElasticFibrilParameters {
@@ -71,6 +77,11 @@ pub struct ElasticFibrilParameters {
     pub e0: f64,
     /// Strain-dependent fibril modulus E_ε [MPa], ≥ 0.
     pub e_eps: f64,
+    /// Toe strain ε_t [-] in [0, 0.1): E₀'s share of the modulus rises linearly from 0 at
+    /// ε = 0 to E₀ at ε_t (a departure from the source, whose fibrils are linear from 0;
+    /// default 0, the source's law).
+    #[serde(default)]
+    pub toe_strain: f64,
 }
 
 /// E₀, E_ε and η of a viscoelastic fibril.
@@ -114,6 +125,15 @@ impl ElasticFibril {
     /// The law with its bounds checked.
     pub fn new(parameters: ElasticFibrilParameters) -> Result<Self> {
         check_moduli("ElasticFibril", parameters.e0, parameters.e_eps)?;
+        let t = parameters.toe_strain;
+        if !(t.is_finite() && (0.0..0.1).contains(&t)) {
+            return Err(MsfeError::InvalidParameter {
+                component: "ElasticFibril".into(),
+                parameter: "toe_strain",
+                value: t,
+                expected: "in [0, 0.1)".into(),
+            });
+        }
         Ok(ElasticFibril { parameters })
     }
 
@@ -127,8 +147,43 @@ impl ElasticFibril {
             return 0.0;
         }
         let (l, p) = (stretch.ln(), &self.parameters);
-        p.e0 * (stretch * l - stretch + 1.0)
-            + p.e_eps * (stretch * l * l - 2.0 * stretch * l + 2.0 * stretch - 2.0)
+        // ∫₀^ε e eᵉ de and ∫₀^ε e² eᵉ de; below ε = 0.5 by their series Σ εᵏ⁺ᵐ/((k + m) k!)
+        // (m = 2, 3), whose closed forms there cancel O(1) terms down to O(ε²) and O(ε³).
+        let series = |e: f64, m: i32| {
+            let (mut term, mut sum) = (1.0, 0.0);
+            for k in 0..24 {
+                if k > 0 {
+                    term *= e / k as f64;
+                }
+                sum += term * e.powi(m) / (k as f64 + m as f64);
+            }
+            sum
+        };
+        let i1 = |e: f64| {
+            if e < 0.5 {
+                series(e, 2)
+            } else {
+                e.exp() * (e - 1.0) + 1.0
+            }
+        };
+        let i2 = |e: f64| {
+            if e < 0.5 {
+                series(e, 3)
+            } else {
+                e.exp() * (e * e - 2.0 * e + 2.0) - 2.0
+            }
+        };
+        let et = p.toe_strain;
+        let toe = if et == 0.0 {
+            i1(l)
+        } else if l < et {
+            i2(l) / (2.0 * et)
+        } else {
+            // The toe, then ∫ (e − ε_t/2) eᵉ de = eᵉ(e − 1 − ε_t/2) from ε_t.
+            let c = et / 2.0;
+            i2(et) / (2.0 * et) + l.exp() * (l - 1.0 - c) - et.exp() * (et - 1.0 - c)
+        };
+        p.e0 * toe + p.e_eps * i2(l)
     }
 }
 
@@ -142,11 +197,22 @@ impl FibrilLaw for ElasticFibril {
     }
 
     fn respond(&self, eps: f64, _dt: f64, _prev: &[f64], _next: &mut [f64]) -> (f64, f64) {
-        if eps <= 0.0 {
+        if eps < 0.0 {
             return (0.0, 0.0);
         }
+        // At ε = 0 exactly (an unstrained fibril, at the first iteration) without a toe, the
+        // tangent from the tension side: Newton starts from the taut network, whose
+        // stiffness bounds the slack one's.
         let p = &self.parameters;
-        ((p.e0 + p.e_eps * eps) * eps, p.e0 + 2.0 * p.e_eps * eps)
+        let (g, dg) = if eps < p.toe_strain {
+            (eps * eps / (2.0 * p.toe_strain), eps / p.toe_strain)
+        } else {
+            (eps - p.toe_strain / 2.0, 1.0)
+        };
+        (
+            p.e0 * g + p.e_eps * eps * eps,
+            p.e0 * dg + 2.0 * p.e_eps * eps,
+        )
     }
 }
 
@@ -226,6 +292,7 @@ mod tests {
         let law = ElasticFibril::new(ElasticFibrilParameters {
             e0: 0.92,
             e_eps: 150.0,
+            toe_strain: 0.0,
         })
         .unwrap();
         for lambda in [1.01, 1.05, 1.2] {
@@ -244,10 +311,48 @@ mod tests {
             // P is quadratic in ε: exact up to rounding ≈ 1e-16 P / h.
             assert!((dp - fd_dp).abs() < 1e-8 * dp);
         }
-        for eps in [-0.2, -1e-9, 0.0] {
+        for eps in [-0.2, -1e-9] {
             assert_eq!(law.respond(eps, 0.0, &[], &mut []), (0.0, 0.0));
         }
+        // At ε = 0 exactly: no stress, the tension side's tangent.
+        let (p0, dp0) = law.respond(0.0, 0.0, &[], &mut []);
+        assert!(p0.abs() < 1e-300 && (dp0 - 0.92).abs() < 1e-15);
         assert_eq!(law.strain_energy(0.8), 0.0);
+    }
+
+    #[test]
+    fn a_toe_region_starts_the_fibril_smoothly_and_keeps_its_slope() {
+        let (e0, et) = (159.6, 0.01);
+        let law = ElasticFibril::new(ElasticFibrilParameters {
+            e0,
+            e_eps: 20.0,
+            toe_strain: et,
+        })
+        .unwrap();
+        let h = 1e-6;
+        // Below, inside and above the toe: P = dw/dλ and dP/dε by central differences
+        // (w by its series: rounding ≈ 1e-16 w / h ≤ 1e-13 MPa; truncation h² P″/6 with
+        // P″ ≈ E₀/ε_t: 3e-9 MPa), within 1e-6 of P ≥ 0.03 MPa.
+        for eps in [0.002, 0.0099, 0.0101, 0.05] {
+            let lambda = f64::exp(eps);
+            let (p, dp) = law.respond(eps, 0.0, &[], &mut []);
+            let fd = (law.strain_energy(lambda + h) - law.strain_energy(lambda - h)) / (2.0 * h);
+            assert!((p - fd).abs() < 1e-6 * p, "{eps}: {p} {fd}");
+            let fd_dp = (law.respond(eps + h, 0.0, &[], &mut []).0
+                - law.respond(eps - h, 0.0, &[], &mut []).0)
+                / (2.0 * h);
+            assert!((dp - fd_dp).abs() < 1e-6 * dp, "{eps}: {dp} {fd_dp}");
+        }
+        // By hand: E₀ ε²/(2ε_t) in the toe, E₀(ε − ε_t/2) above (E_ε ε² besides); the
+        // tangent continuous at ε_t and 0 at ε = 0.
+        let p = |e: f64| law.respond(e, 0.0, &[], &mut []);
+        assert!((p(0.005).0 - (e0 * 0.005 * 0.005 / 0.02 + 20.0 * 0.005 * 0.005)).abs() < 1e-12);
+        assert!((p(0.03).0 - (e0 * (0.03 - 0.005) + 20.0 * 0.03 * 0.03)).abs() < 1e-12);
+        assert!((p(et - 1e-12).1 - p(et + 1e-12).1).abs() < 1e-6);
+        assert_eq!(p(0.0), (0.0, 0.0));
+        // w is continuous at the toe's end.
+        let (a, b) = (f64::exp(et - 1e-12), f64::exp(et + 1e-12));
+        assert!((law.strain_energy(a) - law.strain_energy(b)).abs() < 1e-9);
     }
 
     #[test]
@@ -348,7 +453,21 @@ mod tests {
 
     #[test]
     fn bounds_are_checked() {
-        let e = |e0, e_eps| ElasticFibril::new(ElasticFibrilParameters { e0, e_eps });
+        let e = |e0, e_eps| {
+            ElasticFibril::new(ElasticFibrilParameters {
+                e0,
+                e_eps,
+                toe_strain: 0.0,
+            })
+        };
+        for t in [-0.01, 0.1, f64::NAN] {
+            assert!(ElasticFibril::new(ElasticFibrilParameters {
+                e0: 1.0,
+                e_eps: 1.0,
+                toe_strain: t,
+            })
+            .is_err());
+        }
         assert!(e(-1.0, 1.0).is_err());
         assert!(e(1.0, f64::NAN).is_err());
         assert!(e(0.0, 0.0).is_err());
