@@ -53,6 +53,20 @@ struct FoundationFace {
     k: Vec<f64>,
 }
 
+impl FoundationFace {
+    /// K_f u over the face's node dofs (3 per node).
+    fn force(&self, u: &[Vector3<f64>]) -> Vec<f64> {
+        let nd = 3 * self.nodes.len();
+        (0..nd)
+            .map(|r| {
+                (0..nd)
+                    .map(|c| self.k[r * nd + c] * u[self.nodes[c / 3]][c % 3])
+                    .sum()
+            })
+            .collect()
+    }
+}
+
 /// Where a failed evaluation happened.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InvertedElement {
@@ -496,11 +510,7 @@ impl Assembler {
         }
         // Elastic foundations: K_f u on the momentum rows.
         for (f, pos) in self.springs.iter().zip(&self.spring_positions) {
-            let nd = 3 * f.nodes.len();
-            for r in 0..nd {
-                let v: f64 = (0..nd)
-                    .map(|c| f.k[r * nd + c] * u[f.nodes[c / 3]][c % 3])
-                    .sum();
+            for (r, v) in f.force(u).into_iter().enumerate() {
                 residual[DOFS_PER_NODE * f.nodes[r / 3] + r % 3] += v;
                 su += v * v;
             }
@@ -520,11 +530,7 @@ impl Assembler {
     pub fn foundation_forces(&self, model: &Model, u: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
         let mut out = vec![Vector3::zeros(); model.foundations.len()];
         for f in &self.springs {
-            let nd = 3 * f.nodes.len();
-            for r in 0..nd {
-                let v: f64 = (0..nd)
-                    .map(|c| f.k[r * nd + c] * u[f.nodes[c / 3]][c % 3])
-                    .sum();
+            for (r, v) in f.force(u).into_iter().enumerate() {
                 out[f.foundation][r % 3] -= v;
             }
         }
