@@ -15,7 +15,14 @@
 //!    weight), shared among the contact points of the supports in contact, the template's
 //!    authored reactions as the expected forces; a machine's seat (a fixture) takes what it
 //!    must to hold the pelvis;
-//! 3. what residual is left is measured against the bounds of Hicks et al. (2015): the peak
+//! 3. where the motion needs a centre of pressure outside its supports, a residual is left:
+//!    the kinematics are changed, RRA-style ([`msfe::ms::residual_reduction`], the pelvis's
+//!    rotations and translations, the trunk, the hips, knees and ankles, by at most 10° or
+//!    5 cm each from the template's curves), to carry the predicted reactions, each planted
+//!    foot's heel and toe held where the motion put them (up to one offset per contact: the
+//!    foot may be placed elsewhere, not slide), and the reactions are predicted again, for up
+//!    to [`ROUNDS`] rounds while the residuals fall;
+//! 4. what residual is left is measured against the bounds of Hicks et al. (2015): the peak
 //!    residual force at most 5 % of the peak net external force, the peak residual moment at
 //!    most 1 % of the centre-of-mass height times that force.
 //!
@@ -34,6 +41,7 @@ use msfe::ms::inverse_dynamics::{BodyLoad, InverseDynamics};
 use msfe::ms::kinematics::Kinematics;
 use msfe::ms::model::Model;
 use msfe::ms::motion::{AccelerationMethod, Motion, MotionSettings};
+use msfe::ms::residual_reduction::{reduce, Adjustable, Anchor, ReductionSettings, Target};
 use msfe::ms::tools::external_loads_at;
 use nalgebra::{Matrix6, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
@@ -48,23 +56,40 @@ pub const HICKS_FORCE_FRACTION: f64 = 0.05;
 /// (Hicks et al. 2015).
 pub const HICKS_MOMENT_FRACTION: f64 = 0.01;
 
-/// The coordinates the residual reduction adjusts: the trunk's pitch and roll.
-pub const TRUNK: [&str; 2] = ["lumbar_extension", "lumbar_bending"];
+/// The coordinates the residual reduction may change: the pelvis's translations and
+/// rotations, the trunk's pitch and roll, and each leg's hip flexion and adduction, knee and
+/// ankle (the heel and toe of the supports that bear stay where they were).
+pub const ADJUSTABLE: [&str; 16] = [
+    "pelvis_tx",
+    "pelvis_ty",
+    "pelvis_tz",
+    "pelvis_tilt",
+    "pelvis_list",
+    "pelvis_rotation",
+    "lumbar_extension",
+    "lumbar_bending",
+    "hip_flexion_r",
+    "hip_flexion_l",
+    "hip_adduction_r",
+    "hip_adduction_l",
+    "knee_angle_r",
+    "knee_angle_l",
+    "ankle_angle_r",
+    "ankle_angle_l",
+];
 
-/// Most rounds of the residual reduction.
-pub const TRUNK_ROUNDS: usize = 6;
+/// Weight of a translation's change [per m²]: a kneeplan choice, [`CHANGE_WEIGHT`] scaled so
+/// that moving the pelvis by 1 cm costs as much as turning a joint by 1°.
+pub const TRANSLATION_CHANGE_WEIGHT: f64 = CHANGE_WEIGHT * 3.046;
 
-/// Largest change of a trunk coordinate the residual reduction may make [deg]: a kneeplan
-/// choice about OpenSim's RRA guidance (RMS kinematic changes under 2–5°, "Simulation with
-/// OpenSim – Best Practices"); a larger one would be another movement, so a round that asks
-/// for more is scaled down to it.
-pub const TRUNK_MAX_CHANGE_DEG: f64 = 10.0;
+/// Most rounds of prediction and residual reduction.
+pub const ROUNDS: usize = 6;
 
-/// Weights of the residual reduction's least squares (kneeplan choices): on the trunk's
-/// change [rad⁻²] and on its second difference over a frame [rad⁻²], against the residuals
-/// in body weights (N / W; moments N·m / (W·1 m)).
-pub const TRUNK_CHANGE_WEIGHT: f64 = 1e-4;
-pub const TRUNK_SMOOTHNESS_WEIGHT: f64 = 1e-1;
+/// Weight λ of each coordinate's change in the residual reduction [per rad², against
+/// residuals in body weights]: a kneeplan choice. At 10⁻³ a change of 1° (0.017 rad) costs as
+/// much as a residual of 0.06 % of body weight at one frame, so the reduction removes
+/// residuals before it spares degrees, within its 10° limit.
+pub const CHANGE_WEIGHT: f64 = 1e-3;
 
 /// The pelvis residuals of a trial over its repetition, against Hicks et al.'s bounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -115,10 +140,11 @@ pub struct Consistency {
     pub after: Residuals,
     /// Largest change of a pelvis translation that follows the centre of mass [mm].
     pub pelvis_shift_mm: f64,
-    /// Largest change of the trunk's lumbar coordinates by the residual reduction [deg], and
-    /// its rounds.
-    pub trunk_change_deg: f64,
-    pub trunk_rounds: usize,
+    /// Per coordinate the residual reduction changed, its largest change [deg; mm for the
+    /// pelvis translations].
+    pub changes_deg: std::collections::BTreeMap<String, f64>,
+    /// Rounds of prediction and reduction.
+    pub rounds: usize,
     pub settings: GrfSettings,
 }
 
@@ -310,52 +336,63 @@ pub fn consistent(trial: &Trial, model: &Model, settings: &GrfSettings) -> Resul
             }
         }
     }
-    let (mut loads, mut frames) = predicted(trial, model, &kin, settings)?;
+    let (mut loads, _) = predicted(trial, model, &kin, settings)?;
     let mut after = residuals(model, &kin, &loads, trial.t0, trial.t1, height)?;
     let mut rounds = 0;
-    while !after.passed && rounds < TRUNK_ROUNDS {
-        let Some(change) = trunk_correction(trial, model, &kin, &frames)? else {
-            break;
-        };
-        // Scaled down so that no trunk coordinate moves more than the limit from the
-        // template's own curve.
-        let mut scale = 1.0f64;
-        for (c, d) in &change {
-            let (Ok(orig), Ok(now)) = (trial.kinematics.column(c), kin.column(c)) else {
-                continue;
-            };
-            for ((o, n), dv) in orig.iter().zip(now).zip(d) {
-                let total = (n - o + dv.to_degrees()).abs();
-                if total > TRUNK_MAX_CHANGE_DEG {
-                    let room = (TRUNK_MAX_CHANGE_DEG - (n - o).abs()).max(0.0);
-                    scale = scale.min(room / dv.to_degrees().abs().max(1e-12));
-                }
-            }
-        }
-        if scale < 1e-3 {
-            break;
-        }
-        let mut next = kin.clone();
-        for (c, d) in &change {
-            let col = next
-                .column_index(c)
-                .ok_or_else(|| ExercisesError::Invalid(format!("the trial has no column '{c}'")))?;
-            for (v, dv) in next.columns[col].iter_mut().zip(d) {
-                *v += scale * dv.to_degrees();
-            }
-        }
-        let (l, f) = predicted(trial, model, &next, settings)?;
-        let r = residuals(model, &next, &l, trial.t0, trial.t1, height)?;
+    let reduction = ReductionSettings::default();
+    let adjustable: Vec<Adjustable> = ADJUSTABLE
+        .iter()
+        .filter(|c| kin.column_index(c).is_some() && model.coord_id(c).is_some())
+        .map(|c| Adjustable {
+            coordinate: c.to_string(),
+            weight: if is_translation(c) {
+                TRANSLATION_CHANGE_WEIGHT
+            } else {
+                CHANGE_WEIGHT
+            },
+        })
+        .collect();
+    let anchors = anchors(trial, model);
+    // Where the motion needs a centre of pressure outside its supports, the prediction leaves
+    // a residual: the kinematics change (RRA-style) to carry the predicted reactions, and the
+    // reactions are predicted again.
+    while !after.passed && rounds < ROUNDS {
         rounds += 1;
+        let current = loads.clone();
+        let loads_at = |t: f64, poses: &[msfe::ms::kinematics::Frame]| {
+            external_loads_at(model, &current, t, poses).0
+        };
+        let target = Target {
+            loads: &loads_at,
+            t0: trial.t0,
+            t1: trial.t1,
+            periodic: trial.periodic,
+            anchors: &anchors,
+        };
+        let red = reduce(model, &kin, &target, &adjustable, &reduction)?;
+        let next = within_limits(&trial.kinematics, red.kinematics, &reduction);
+        let (l, _) = predicted(trial, model, &next, settings)?;
+        let r = residuals(model, &next, &l, trial.t0, trial.t1, height)?;
         if r.moment_ratio + r.force_ratio >= after.moment_ratio + after.force_ratio {
             break;
         }
         kin = next;
         loads = l;
-        frames = f;
         after = r;
     }
-    let trunk_deg = lumbar_change_deg(&trial.kinematics, &kin);
+    let changes_deg = ADJUSTABLE
+        .iter()
+        .filter_map(|c| {
+            let (a, b) = (trial.kinematics.column(c).ok()?, kin.column(c).ok()?);
+            let d = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            let d = if is_translation(c) { 1e3 * d } else { d };
+            (d > 0.0).then(|| (c.to_string(), d))
+        })
+        .collect();
     let mut out = trial.clone();
     out.kinematics = kin;
     out.external_loads = loads;
@@ -363,8 +400,8 @@ pub fn consistent(trial: &Trial, model: &Model, settings: &GrfSettings) -> Resul
         before,
         after,
         pelvis_shift_mm: 1e3 * shift,
-        trunk_change_deg: trunk_deg,
-        trunk_rounds: rounds,
+        changes_deg,
+        rounds,
         settings: settings.clone(),
     });
     Ok(out)
@@ -497,172 +534,141 @@ fn predicted(
     Ok((external_loads, reactions))
 }
 
-/// A coordinate's change at every row of a kinematics table [rad].
-type TrunkChange = (String, Vec<f64>);
-
-/// One round of the residual reduction (RRA-style, on the trunk): per column of [`TRUNK`],
-/// the change at every row of `kin` [rad] that removes the residuals of `frames` to first
-/// order where the supports are saturated (a residual is left), smooth and small. None when
-/// no frame has a residual.
-fn trunk_correction(
-    trial: &Trial,
-    model: &Model,
-    kin: &Table,
-    frames: &[FrameReactions],
-) -> Result<Option<Vec<TrunkChange>>> {
-    use nalgebra::{DMatrix, DVector};
-    let m = motion(model, kin)?;
-    let weight = model.bodies.iter().map(|b| b.mass).sum::<f64>() * model.gravity.norm();
-    let coords: Vec<(String, usize)> = TRUNK
-        .iter()
-        .filter_map(|c| {
-            let id = model.coord_id(c)?;
-            (!model.coordinates[id.index()].locked && kin.column_index(c).is_some())
-                .then(|| (c.to_string(), id.index()))
-        })
-        .collect();
-    let nrows = m.time.len();
-    if coords.is_empty() || nrows < 3 {
-        return Ok(None);
-    }
-    let saturated: Vec<usize> = (0..nrows)
-        .filter(|&r| frames[r].residual.iter().any(|v| v.abs() > 1e-4 * weight))
-        .collect();
-    if saturated.is_empty() {
-        return Ok(None);
-    }
-    // Unknowns: the change at each sample of the repetition (rows before and after it hold
-    // the ends; a periodic repetition wraps).
-    let dt = (m.time[nrows - 1] - m.time[0]) / (nrows - 1) as f64;
-    let first = m
-        .time
-        .iter()
-        .position(|t| *t >= trial.t0 - 1e-9)
-        .unwrap_or(0);
-    let last = m
-        .time
-        .iter()
-        .rposition(|t| *t <= trial.t1 + 1e-9)
-        .unwrap_or(nrows - 1);
-    let n = if trial.periodic {
-        last - first
-    } else {
-        last - first + 1
-    }
-    .max(1);
-    let sample = |r: isize| -> usize {
-        let k = r - first as isize;
-        if trial.periodic {
-            k.rem_euclid(n as isize) as usize
-        } else {
-            k.clamp(0, n as isize - 1) as usize
-        }
-    };
-    let nc = coords.len();
-    let nu = nc * n;
-    let root = root_coordinates(model);
-    let id = InverseDynamics::new(model);
-    let mut rows_a: Vec<Vec<(usize, f64)>> = Vec::new();
-    let mut rhs: Vec<f64> = Vec::new();
-    for &r in &saturated {
-        let b = |q: &[f64], u: &[f64], a: &[f64]| -> Vec<f64> {
-            let fk = id.frame_kinematics(q);
-            let tau = id.solve(&fk, q, u, a, &[]);
-            root.iter().map(|c| tau[c.index()]).collect()
-        };
-        // ∂b/∂(q, u, u̇) of each trunk coordinate by central differences.
-        let mut jac = Vec::with_capacity(nc);
-        for &(_, ci) in &coords {
-            let mut d = [
-                vec![0.0; root.len()],
-                vec![0.0; root.len()],
-                vec![0.0; root.len()],
-            ];
-            for (which, h) in [(0usize, 1e-5), (1, 1e-4), (2, 1e-3)] {
-                let mut plus = [m.q[r].clone(), m.u[r].clone(), m.udot[r].clone()];
-                let mut minus = plus.clone();
-                plus[which][ci] += h;
-                minus[which][ci] -= h;
-                let (bp, bm) = (
-                    b(&plus[0], &plus[1], &plus[2]),
-                    b(&minus[0], &minus[1], &minus[2]),
-                );
-                for k in 0..root.len() {
-                    d[which][k] = (bp[k] - bm[k]) / (2.0 * h);
-                }
-            }
-            jac.push(d);
-        }
-        let (jm, j0, jp) = (
-            sample(r as isize - 1),
-            sample(r as isize),
-            sample(r as isize + 1),
-        );
-        for k in 0..root.len() {
-            let mut row: Vec<(usize, f64)> = Vec::new();
-            for (c, d) in jac.iter().enumerate() {
-                let o = c * n;
-                // δq_r = δ_j0, δu_r = (δ_jp − δ_jm)/2Δt, δu̇_r = (δ_jp − 2δ_j0 + δ_jm)/Δt².
-                row.push((o + j0, d[0][k] - 2.0 * d[2][k] / (dt * dt)));
-                row.push((o + jp, d[1][k] / (2.0 * dt) + d[2][k] / (dt * dt)));
-                row.push((o + jm, -d[1][k] / (2.0 * dt) + d[2][k] / (dt * dt)));
-            }
-            rows_a.push(row.into_iter().map(|(i, v)| (i, v / weight)).collect());
-            rhs.push(-frames[r].residual[k] / weight);
-        }
-    }
-    // Normal equations with the change and smoothness terms.
-    let mut ata = DMatrix::<f64>::zeros(nu, nu);
-    let mut atb = DVector::<f64>::zeros(nu);
-    for (row, b) in rows_a.iter().zip(&rhs) {
-        for &(i, vi) in row {
-            atb[i] += vi * b;
-            for &(j, vj) in row {
-                ata[(i, j)] += vi * vj;
-            }
-        }
-    }
-    for c in 0..nc {
-        for j in 0..n {
-            ata[(c * n + j, c * n + j)] += TRUNK_CHANGE_WEIGHT;
-        }
-        let inner: Vec<usize> = if trial.periodic {
-            (0..n).collect()
-        } else {
-            (1..n.saturating_sub(1)).collect()
-        };
-        for j in inner {
-            let idx = [(j + n - 1) % n, j, (j + 1) % n];
-            let w = [1.0, -2.0, 1.0];
-            for a in 0..3 {
-                for b in 0..3 {
-                    ata[(c * n + idx[a], c * n + idx[b])] += TRUNK_SMOOTHNESS_WEIGHT * w[a] * w[b];
-                }
-            }
-        }
-    }
-    let Some(x) = ata.cholesky().map(|ch| ch.solve(&atb)) else {
-        return Ok(None);
-    };
-    Ok(Some(
-        coords
-            .iter()
-            .enumerate()
-            .map(|(c, (name, _))| {
-                (
-                    name.clone(),
-                    (0..nrows).map(|r| x[c * n + sample(r as isize)]).collect(),
-                )
-            })
-            .collect(),
-    ))
+fn is_translation(coordinate: &str) -> bool {
+    matches!(coordinate, "pelvis_tx" | "pelvis_ty" | "pelvis_tz")
 }
 
-/// Largest change of a lumbar coordinate between two kinematics tables [deg].
-fn lumbar_change_deg(a: &Table, b: &Table) -> f64 {
-    TRUNK
-        .iter()
-        .filter_map(|c| Some((a.column(c).ok()?, b.column(c).ok()?)))
-        .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
-        .fold(0.0, f64::max)
+/// The ends of each bearing support's area's midline (a sole's heel and toe), held over the
+/// support's intervals: the foot may not slide, pitch or yaw, but may roll about its long
+/// axis, as the subtalar joint the model lacks would let it (a machine's fixture holds the
+/// pelvis itself and has none).
+fn anchors(trial: &Trial, model: &Model) -> Vec<Anchor> {
+    let mut out = Vec::new();
+    for s in trial.supports.iter().filter(|s| !s.fixture) {
+        let Some(body) = model.body_id(&s.body) else {
+            continue;
+        };
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in &s.patch {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if s.patch.is_empty() {
+            continue;
+        }
+        let (y, z) = (0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2]));
+        for x in [lo[0], hi[0]] {
+            out.push(Anchor {
+                body,
+                point: Vector3::new(x, y, z),
+                intervals: s.intervals.clone(),
+            });
+        }
+    }
+    out
+}
+
+/// `next` with each adjustable coordinate's total change from `original` scaled down to the
+/// reduction's limit where it exceeds it [the table's units].
+fn within_limits(original: &Table, mut next: Table, r: &ReductionSettings) -> Table {
+    let rotation = if next.in_degrees {
+        r.max_rotation_deg
+    } else {
+        r.max_rotation_deg.to_radians()
+    };
+    for c in ADJUSTABLE {
+        let limit = if is_translation(c) {
+            r.max_translation_m
+        } else {
+            rotation
+        };
+        let (Some(i), Ok(o)) = (next.column_index(c), original.column(c)) else {
+            continue;
+        };
+        let worst = next.columns[i]
+            .iter()
+            .zip(o)
+            .map(|(n, o)| (n - o).abs())
+            .fold(0.0, f64::max);
+        if worst > limit {
+            let k = limit / worst;
+            for (n, o) in next.columns[i].iter_mut().zip(o) {
+                *n = o + k * (*n - o);
+            }
+        }
+    }
+    next
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generic_model::scaled;
+    use crate::instantiate::{instantiate_with, InstantiateSettings};
+    use crate::library::library;
+    use crate::subject::Subject;
+    use crate::template::Dose;
+    use atlas::dimensions::Side;
+
+    fn trial_of(name: &str) -> (Trial, Model) {
+        let subject = Subject::new("test", Side::Right, 73.0, 1.741).unwrap();
+        let model = scaled(1.741, 73.0).unwrap();
+        let template = library()
+            .unwrap()
+            .into_iter()
+            .find(|t| t.name == name)
+            .unwrap();
+        let settings = InstantiateSettings {
+            sample_hz: 50.0,
+            ..Default::default()
+        };
+        let trial = instantiate_with(&template, &subject, &Dose::new(), &settings).unwrap();
+        (trial, model)
+    }
+
+    #[test]
+    fn walking_is_made_consistent_within_hicks_bounds() {
+        let (trial, model) = trial_of("level_walking");
+        let c = consistent(&trial, &model, &GrfSettings::default()).unwrap();
+        let r = c.consistency.unwrap();
+        // The template's authored reactions do not match its motion (issue 21: 16 % of the
+        // peak force, 12 % moment); the predicted ones do, within Hicks et al.'s bounds.
+        assert!(!r.before.passed && r.before.force_ratio > 0.05);
+        assert!(r.after.passed, "{:?}", r.after);
+        // The centre-of-mass consistent pelvis moves by millimetres, not centimetres.
+        assert!(r.pelvis_shift_mm < 20.0, "{}", r.pelvis_shift_mm);
+    }
+
+    #[test]
+    fn a_seated_trial_held_by_its_fixture_has_no_residual() {
+        // The seat and backrest take any wrench the pelvis needs: the residual is the
+        // prediction's round-off (its interior-point tolerance), not a physical quantity.
+        let (trial, model) = trial_of("seated_knee_extension");
+        let c = consistent(&trial, &model, &GrfSettings::default()).unwrap();
+        let r = c.consistency.unwrap();
+        assert!(
+            r.after.force_ratio < 1e-4 && r.after.moment_ratio < 1e-4,
+            "{r:?}"
+        );
+        assert_eq!(r.rounds, 0);
+    }
+
+    #[test]
+    fn ratios_without_external_loads_are_null_in_json_and_read_back_infinite() {
+        let r = Residuals {
+            max_force_n: 1.0,
+            max_moment_nm: 1.0,
+            peak_external_force_n: 0.0,
+            com_height_m: 1.0,
+            force_ratio: f64::INFINITY,
+            moment_ratio: f64::INFINITY,
+            passed: false,
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(text.contains("\"force_ratio\":null"), "{text}");
+        let back: Residuals = serde_json::from_str(&text).unwrap();
+        assert!(back.force_ratio.is_infinite() && back.moment_ratio.is_infinite());
+    }
 }

@@ -1,12 +1,15 @@
 //! The curve shapes templates are written in, as functions of the cycle phase φ ∈ [0, 1].
 //!
 //! * [`Spline`]: the C² cubic spline through keyframes (φᵢ, yᵢ), with either periodic ends
-//!   (y, y′, y″ continuous across φ = 1 → 0) or rest ends (y′ = 0 at φ = 0 and 1, for a
-//!   repetition that starts and ends still). On [φᵢ, φᵢ₊₁], with h = φᵢ₊₁ − φᵢ,
-//!   a = (φᵢ₊₁ − φ)/h, b = 1 − a and Mᵢ = y″(φᵢ):
-//!   y = a yᵢ + b yᵢ₊₁ + ((a³ − a) Mᵢ + (b³ − b) Mᵢ₊₁) h²/6,
-//!   and the Mᵢ solve the continuity of y′ at the knots (de Boor, *A Practical Guide to
-//!   Splines*, Springer 1978, ch. IV).
+//!   (y, y′, y″ continuous across φ = 1 → 0) or rest ends (for a repetition that starts and
+//!   ends still). On [φᵢ, φᵢ₊₁], with h = φᵢ₊₁ − φᵢ, a = (φᵢ₊₁ − φ)/h, b = 1 − a and
+//!   Mᵢ = y″(φᵢ): y = a yᵢ + b yᵢ₊₁ + ((a³ − a) Mᵢ + (b³ − b) Mᵢ₊₁) h²/6, and the Mᵢ solve
+//!   the continuity of y′ at the knots (de Boor, *A Practical Guide to Splines*, Springer
+//!   1978, ch. IV). Rest ends: the spline with y′ = 0 at φ = 0 and 1, whose first and last
+//!   intervals are then replaced by the quintic Hermite pieces that match its value, slope
+//!   and curvature at the inner knot and are still at the end (y′ = y″ = 0): a body at rest
+//!   starts to move with no step in acceleration, as a minimum-jerk movement does (Flash &
+//!   Hogan, J Neurosci 5:1688–1703, 1985), and the curve stays C² through every keyframe.
 //! * [`Pchip`]: the shape-preserving piecewise cubic Hermite interpolant (Fritsch & Carlson,
 //!   SIAM J Numer Anal 17:238–246, 1980), for loads and EMG envelopes that must not
 //!   overshoot below zero between keyframes; C¹ only.
@@ -24,7 +27,7 @@ use serde::{Deserialize, Serialize};
 pub enum Ends {
     /// The curve repeats: y(1) = y(0) with continuous slope and curvature.
     Periodic,
-    /// The curve starts and ends at rest: y′(0) = y′(1) = 0.
+    /// The curve starts and ends at rest: y′ = y″ = 0 at 0 and 1.
     Rest,
 }
 
@@ -142,6 +145,24 @@ impl Spline {
         let t = wrap(phi, self.ends);
         let i = interval(&self.x, t);
         let h = self.x[i + 1] - self.x[i];
+        let last = self.x.len() - 2;
+        if self.ends == Ends::Rest && (i == 0 || i == last) {
+            // The cubic's slope and curvature at a knot of interval i, from its left (0) or
+            // right (1) end; at the repetition's ends, rest.
+            let s = (self.y[i + 1] - self.y[i]) / h;
+            let (mi, mj) = (self.m[i], self.m[i + 1]);
+            let left = if i == 0 {
+                [self.y[i], 0.0, 0.0]
+            } else {
+                [self.y[i], s - h * (2.0 * mi + mj) / 6.0, mi]
+            };
+            let right = if i == last {
+                [self.y[i + 1], 0.0, 0.0]
+            } else {
+                [self.y[i + 1], s + h * (mi + 2.0 * mj) / 6.0, mj]
+            };
+            return quintic_hermite(left, right, h, (t - self.x[i]) / h);
+        }
         let a = (self.x[i + 1] - t) / h;
         let b = 1.0 - a;
         let (mi, mj) = (self.m[i], self.m[i + 1]);
@@ -153,6 +174,41 @@ impl Spline {
         let dd = a * mi + b * mj;
         [v, d, dd]
     }
+}
+
+/// The quintic on an interval of length h with value, slope and curvature `a` at its start
+/// and `b` at its end, and its value, slope and curvature at u ∈ [0, 1] along it.
+fn quintic_hermite(a: [f64; 3], b: [f64; 3], h: f64, u: f64) -> [f64; 3] {
+    let (u2, u3) = (u * u, u * u * u);
+    let (u4, u5) = (u3 * u, u3 * u2);
+    // Basis: value, slope (× h), curvature (× h²) at 0, then at 1; and their u-derivatives.
+    let p = [
+        1.0 - 10.0 * u3 + 15.0 * u4 - 6.0 * u5,
+        u - 6.0 * u3 + 8.0 * u4 - 3.0 * u5,
+        0.5 * (u2 - 3.0 * u3 + 3.0 * u4 - u5),
+        10.0 * u3 - 15.0 * u4 + 6.0 * u5,
+        -4.0 * u3 + 7.0 * u4 - 3.0 * u5,
+        0.5 * (u3 - 2.0 * u4 + u5),
+    ];
+    let p1 = [
+        -30.0 * u2 + 60.0 * u3 - 30.0 * u4,
+        1.0 - 18.0 * u2 + 32.0 * u3 - 15.0 * u4,
+        0.5 * (2.0 * u - 9.0 * u2 + 12.0 * u3 - 5.0 * u4),
+        30.0 * u2 - 60.0 * u3 + 30.0 * u4,
+        -12.0 * u2 + 28.0 * u3 - 15.0 * u4,
+        0.5 * (3.0 * u2 - 8.0 * u3 + 5.0 * u4),
+    ];
+    let p2 = [
+        -60.0 * u + 180.0 * u2 - 120.0 * u3,
+        -36.0 * u + 96.0 * u2 - 60.0 * u3,
+        0.5 * (2.0 - 18.0 * u + 36.0 * u2 - 20.0 * u3),
+        60.0 * u - 180.0 * u2 + 120.0 * u3,
+        -24.0 * u + 84.0 * u2 - 60.0 * u3,
+        0.5 * (6.0 * u - 24.0 * u2 + 20.0 * u3),
+    ];
+    let c = [a[0], h * a[1], h * h * a[2], b[0], h * b[1], h * h * b[2]];
+    let dot = |w: &[f64; 6]| w.iter().zip(&c).map(|(x, y)| x * y).sum::<f64>();
+    [dot(&p), dot(&p1) / h, dot(&p2) / (h * h)]
 }
 
 /// The monotone piecewise cubic Hermite interpolant through keyframes on [0, 1]; with
@@ -329,7 +385,18 @@ mod tests {
         let x = [0.0, 0.3, 0.6, 1.0];
         let y = [0.0, 40.0, 90.0, 100.0];
         let s = Spline::new(&x, &y, Ends::Rest).unwrap();
-        assert!(s.eval(0.0)[1].abs() < 1e-9 && s.eval(1.0)[1].abs() < 1e-9);
+        // Still at both ends: no slope and no curvature.
+        for p in [0.0, 1.0] {
+            let e = s.eval(p);
+            assert!(e[1].abs() < 1e-9 && e[2].abs() < 1e-9, "{p}: {e:?}");
+        }
+        // C² through the inner knots, where the end pieces meet the cubic.
+        for k in [0.3, 0.6] {
+            let (a, b) = (s.eval(k - 1e-9), s.eval(k + 1e-9));
+            for i in 0..3 {
+                assert!((a[i] - b[i]).abs() < 1e-5 * (1.0 + a[i].abs()), "{k} {i}");
+            }
+        }
         for &p in &[0.1, 0.45, 0.8] {
             let e = 1e-5;
             let fd = (s.eval(p + e)[0] - s.eval(p - e)[0]) / (2.0 * e);

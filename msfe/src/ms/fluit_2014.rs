@@ -586,6 +586,175 @@ fn solve_frame(
 mod tests {
     use super::*;
 
+    use crate::io::osim::parse_osim;
+    use crate::io::sto::Table;
+    use crate::ms::motion::{AccelerationMethod, MotionSettings};
+    use std::path::Path;
+
+    /// A 10 kg box on a free joint, its centre of mass at `com` (body frame), held still at
+    /// 0.1 m above ground for 1 s.
+    fn still_box(com: [f64; 3]) -> (Model, Motion) {
+        let names = ["rx", "ry", "rz", "tx", "ty", "tz"];
+        let c: String = names
+            .iter()
+            .map(|n| {
+                format!("<Coordinate name=\"{n}\"><default_value>0</default_value></Coordinate>")
+            })
+            .collect();
+        let text = format!(
+            r#"<OpenSimDocument Version="40000"><Model name="m"><Ground name="ground"/>
+            <BodySet><objects><Body name="box"><mass>10</mass>
+            <mass_center>{} {} {}</mass_center><inertia>0.1 0.1 0.1 0 0 0</inertia></Body>
+            </objects></BodySet><JointSet><objects><FreeJoint name="free">
+            <socket_parent_frame>/ground</socket_parent_frame>
+            <socket_child_frame>/bodyset/box</socket_child_frame>
+            <coordinates>{c}</coordinates></FreeJoint></objects></JointSet></Model>
+            </OpenSimDocument>"#,
+            com[0], com[1], com[2]
+        );
+        let model = parse_osim(Path::new("box.osim"), &text).unwrap();
+        let mut table = Table::new("still", names.iter().map(|n| n.to_string()).collect());
+        for k in 0..=20 {
+            table.push_row(k as f64 * 0.05, &[0.0, 0.0, 0.0, 0.0, 0.1, 0.0]);
+        }
+        let settings = MotionSettings {
+            lowpass_hz: -1.0,
+            window: None,
+            acceleration: AccelerationMethod::SecondDerivative,
+        };
+        let motion = Motion::from_table(&model, &table, settings).unwrap();
+        (model, motion)
+    }
+
+    /// Four corners of a 0.2 m square under the box's origin, 0.1 m below it.
+    fn feet(model: &Model, rows: usize) -> Support {
+        let corner = |x: f64, z: f64| Vector3::new(x, -0.1, z);
+        Support {
+            name: "base".into(),
+            body: model.body_id("box").unwrap(),
+            kind: SupportKind::Surface {
+                points: vec![
+                    corner(-0.1, -0.1),
+                    corner(0.1, -0.1),
+                    corner(0.1, 0.1),
+                    corner(-0.1, 0.1),
+                ],
+                normal: Vector3::y(),
+                offset: Some(0.0),
+            },
+            active: vec![true; rows],
+            expected: vec![None; rows],
+        }
+    }
+
+    const G: f64 = 9.80665;
+
+    // The quadratic criterion is solved by an interior-point method: equilibrium holds to
+    // its tolerance, far below 1 mN or 0.1 mm.
+    #[test]
+    fn a_box_at_rest_stands_on_its_weight_under_its_centre_of_mass() {
+        let (model, motion) = still_box([0.03, 0.0, -0.02]);
+        let rows: Vec<usize> = (0..motion.time.len()).collect();
+        let supports = [feet(&model, rows.len())];
+        let out = predict(
+            &model,
+            &motion,
+            &rows,
+            &supports,
+            &|_| Vec::new(),
+            &GrfSettings::default(),
+        )
+        .unwrap();
+        for f in &out {
+            let r = &f.reactions[0];
+            assert!(
+                (r.force - Vector3::new(0.0, 10.0 * G, 0.0)).norm() < 1e-3,
+                "{r:?}"
+            );
+            assert!(
+                (r.point - Vector3::new(0.03, 0.0, -0.02)).norm() < 1e-4,
+                "{r:?}"
+            );
+            assert!(r.moment.norm() < 1e-3);
+            assert!(
+                f.residual.iter().all(|v| v.abs() < 1e-3),
+                "{:?}",
+                f.residual
+            );
+        }
+    }
+
+    #[test]
+    fn a_centre_of_mass_beyond_the_supports_leaves_a_residual() {
+        // 0.25 m out: the centre of pressure can reach 0.1 m, the rest is residual moment.
+        let (model, motion) = still_box([0.25, 0.0, 0.0]);
+        let rows = vec![10];
+        let supports = [feet(&model, 1)];
+        let out = predict(
+            &model,
+            &motion,
+            &rows,
+            &supports,
+            &|_| Vec::new(),
+            &GrfSettings::default(),
+        )
+        .unwrap();
+        let r = &out[0].reactions[0];
+        assert!((r.point.x - 0.1).abs() < 1e-3, "{r:?}");
+        // The criterion trades a little extra force (its cost is |f|²/W²) for a smaller
+        // residual (costed 10⁶ (r/W·m)²), so the split is within a few % of the statical
+        // one: the weight through the edge and a residual moment W × 0.15 m about z.
+        assert!((r.force.y / (10.0 * G) - 1.0).abs() < 0.03, "{r:?}");
+        let residual_moment = out[0].residual[..3]
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        assert!(
+            (residual_moment / (10.0 * G * 0.15) - 1.0).abs() < 0.05,
+            "{:?}",
+            out[0].residual
+        );
+    }
+
+    #[test]
+    fn a_fixture_takes_the_whole_wrench_where_the_surface_is_out_of_contact() {
+        let (model, motion) = still_box([0.25, 0.0, 0.0]);
+        let rows = vec![10];
+        let mut base = feet(&model, 1);
+        base.active = vec![false];
+        let seat = Support {
+            name: "seat".into(),
+            body: model.body_id("box").unwrap(),
+            kind: SupportKind::Fixture {
+                point: Vector3::zeros(),
+            },
+            active: vec![true],
+            expected: vec![None],
+        };
+        let out = predict(
+            &model,
+            &motion,
+            &rows,
+            &[base, seat],
+            &|_| Vec::new(),
+            &GrfSettings::default(),
+        )
+        .unwrap();
+        assert!(out[0].reactions[0].force.norm() < 1e-6);
+        let r = &out[0].reactions[1];
+        // Weight at x = 0.25 m about the seat at the origin: M = r × F = −0.25 W ẑ.
+        assert!(
+            (r.force - Vector3::new(0.0, 10.0 * G, 0.0)).norm() < 1e-3,
+            "{r:?}"
+        );
+        assert!(
+            (r.moment - Vector3::new(0.0, 0.0, 0.25 * 10.0 * G)).norm() < 1e-3,
+            "{r:?}"
+        );
+        assert!(out[0].residual.iter().all(|v| v.abs() < 1e-3));
+    }
+
     #[test]
     fn points_lose_strength_above_the_surface_and_when_fast() {
         let s = GrfSettings::default();

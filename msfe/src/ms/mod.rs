@@ -14,6 +14,7 @@ pub mod motion;
 pub mod muscle;
 pub mod muscle_analysis;
 pub mod path;
+pub mod residual_reduction;
 pub mod sartori_2014;
 pub mod spline;
 pub mod static_optimization;
