@@ -6,9 +6,14 @@
 # private state folder $SLURM_DIR with a minimal slurm.conf (node line from `slurmd -C`,
 # proctrack/linuxproc, task/none, accounting off) and exports SLURM_CONF. slurm_down stops every
 # daemon slurm_up started, by its PID, and removes the folder. slurm_fail prints a reason and
-# the daemons' logs, and exits 1.
+# the daemons' logs, and exits 1; while the cluster is being set up it instead says why it is
+# skipped and exits 0, unless KNEEPLAN_REQUIRE_SLURM is set (as .ci/run sets it).
 
 slurm_fail() {
+  if [ -n "${SLURM_STARTING:-}" ] && [ -z "${KNEEPLAN_REQUIRE_SLURM:-}" ]; then
+    echo "skipped: no local Slurm cluster: $* (set KNEEPLAN_REQUIRE_SLURM to make this an error)" >&2
+    exit 0
+  fi
   echo "slurm: $*" >&2
   for l in "$SLURM_DIR"/*.log; do [ -f "$l" ] && { echo "== $l" >&2; tail -20 "$l" >&2; }; done
   exit 1
@@ -27,15 +32,14 @@ slurm_down() {
 }
 
 slurm_up() {
+  SLURM_STARTING=1
   if ! command -v sbatch >/dev/null || ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null; then
-    if [ "$(id -u)" != 0 ]; then
-      echo "slurm: Slurm is not installed and installing it needs root" >&2; exit 1
-    fi
+    [ "$(id -u)" = 0 ] || slurm_fail "Slurm is not installed and installing it needs root"
     echo "slurm: installing slurmctld slurmd slurm-client munge"
     export DEBIAN_FRONTEND=noninteractive
-    apt-get update -qq >/dev/null || { echo "slurm: apt-get update failed" >&2; exit 1; }
+    apt-get update -qq >/dev/null || slurm_fail "apt-get update failed"
     apt-get install -y -qq --no-install-recommends slurmctld slurmd slurm-client munge >/dev/null \
-      || { echo "slurm: installing the Slurm packages failed" >&2; exit 1; }
+      || slurm_fail "installing the Slurm packages failed"
   fi
   SLURM_DIR=$(mktemp -d /tmp/kneeplan-slurm.XXXXXX)
   export SLURM_DIR
@@ -84,6 +88,7 @@ CONF
   done
   sinfo -h -o %t | grep -q idle || slurm_fail "the node did not come up: $(sinfo 2>&1)"
   echo "slurm: cluster up ($(sinfo -h -o '%P %D %t %c'))"
+  SLURM_STARTING=
 }
 
 # slurm_wait JOB: waits until JOB has completed; fails when it or a job it depends on failed.

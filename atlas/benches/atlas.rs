@@ -3,21 +3,12 @@
 //! cartilage into 4 layers of about 5000 wedges each over their bones. Each bench checks
 //! its answer: no inverted wedge.
 
-use std::path::PathBuf;
-
 use atlas::decimate::{decimate, DecimateSettings};
 use atlas::volume::{extrude, VolumeSettings};
 use criterion::{criterion_group, criterion_main, Criterion};
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

@@ -41,6 +41,19 @@ pub const FEMORAL_LATERAL_AP: &str = "femoral_lateral_ap_mm";
 pub const TIBIAL_THICKNESS: &str = "tibial_cartilage_thickness_mm";
 pub const FEMORAL_THICKNESS: &str = "femoral_cartilage_thickness_mm";
 
+/// Every knee dimension, in the order reports list them: what a subject file, a `--dims` file
+/// and the parametric knee accept.
+pub const ALL: [&str; 8] = [
+    TIBIAL_WIDTH,
+    TIBIAL_MEDIAL_AP,
+    TIBIAL_LATERAL_AP,
+    FEMORAL_WIDTH,
+    FEMORAL_MEDIAL_AP,
+    FEMORAL_LATERAL_AP,
+    TIBIAL_THICKNESS,
+    FEMORAL_THICKNESS,
+];
+
 fn lateral_sign(side: Side) -> f64 {
     match side {
         Side::Right => 1.0,

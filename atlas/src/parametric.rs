@@ -257,17 +257,8 @@ parametric_knee!(
     cartilage_edge_mm,
 );
 
-/// The dimensions [`ParametricKnee::with_dimensions`] accepts: those of [`crate::dimensions`].
-const DIMENSION_NAMES: [&str; 8] = [
-    dimensions::TIBIAL_WIDTH,
-    dimensions::TIBIAL_MEDIAL_AP,
-    dimensions::TIBIAL_LATERAL_AP,
-    dimensions::FEMORAL_WIDTH,
-    dimensions::FEMORAL_MEDIAL_AP,
-    dimensions::FEMORAL_LATERAL_AP,
-    dimensions::TIBIAL_THICKNESS,
-    dimensions::FEMORAL_THICKNESS,
-];
+/// The dimensions [`ParametricKnee::with_dimensions`] accepts: all of [`crate::dimensions`].
+const DIMENSION_NAMES: [&str; 8] = dimensions::ALL;
 
 /// Lengths that do not follow the knee's size when it is fitted to new dimensions.
 const UNSCALED: [&str; 5] = [

@@ -16,7 +16,8 @@
 //! region = "tibial_medial_central"
 //! icrs_grade = 2                      # ICRS cartilage lesion grade 1–4
 //!
-//! [[trial]]                           # measured trials; paths relative to this file
+//! [[trial]]                           # measured trials; paths relative to this file, or
+//!                                     # under $KNEEPLAN_REFDATA/ (the reference data)
 //! name = "walk1"
 //! exercise = "level_walking"          # optional: the template it measures
 //! ik = "walk1_ik.mot"
@@ -59,17 +60,20 @@ use crate::template::{field, Leg};
 /// The schema version of subject files.
 pub const SCHEMA_VERSION: u32 = 1;
 
-/// Knee dimension names a subject may give (atlas::dimensions).
-pub const KNEE_DIMENSIONS: [&str; 8] = [
-    dimensions::TIBIAL_WIDTH,
-    dimensions::TIBIAL_MEDIAL_AP,
-    dimensions::TIBIAL_LATERAL_AP,
-    dimensions::FEMORAL_WIDTH,
-    dimensions::FEMORAL_MEDIAL_AP,
-    dimensions::FEMORAL_LATERAL_AP,
-    dimensions::TIBIAL_THICKNESS,
-    dimensions::FEMORAL_THICKNESS,
-];
+/// A subject file's path that starts with `$KNEEPLAN_REFDATA/` is under the reference data
+/// folder this environment variable names.
+pub const REFDATA_VARIABLE: &str = "KNEEPLAN_REFDATA";
+
+/// The reference data folder: `$KNEEPLAN_REFDATA`, or `../shared/data` (from the current
+/// folder) when it is not set.
+pub fn refdata_root() -> PathBuf {
+    std::env::var_os(REFDATA_VARIABLE)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../shared/data"))
+}
+
+/// Knee dimension names a subject may give: all of atlas's.
+pub const KNEE_DIMENSIONS: [&str; 8] = dimensions::ALL;
 
 /// A region with known cartilage degeneration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -247,8 +251,19 @@ impl Subject {
     }
 
     /// Parses and checks subject text; `path` names it in errors and its folder resolves
-    /// relative paths. Files are not opened (see [`Subject::check_files`]).
+    /// relative paths, `$KNEEPLAN_REFDATA/` the reference data folder ([`refdata_root`]).
+    /// Files are not opened (see [`Subject::check_files`]).
     pub fn parse(text: &str, path: &Path, templates: &[String]) -> Result<Subject> {
+        Subject::parse_with(text, path, templates, &refdata_root())
+    }
+
+    /// [`Subject::parse`] with `refdata` as the reference data folder.
+    pub fn parse_with(
+        text: &str,
+        path: &Path,
+        templates: &[String],
+        refdata: &Path,
+    ) -> Result<Subject> {
         let mut s: Subject = toml::from_str(text).map_err(|e| ExercisesError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -257,7 +272,12 @@ impl Subject {
         s.validate(templates)?;
         let dir = path.parent().unwrap_or(Path::new("")).to_path_buf();
         let resolve = |p: &mut PathBuf| {
-            if p.is_relative() {
+            let mut parts = p.components();
+            if parts.next().and_then(|c| c.as_os_str().to_str())
+                == Some(&format!("${REFDATA_VARIABLE}"))
+            {
+                *p = refdata.join(parts.as_path());
+            } else if p.is_relative() {
                 *p = dir.join(&*p);
             }
         };
@@ -560,7 +580,17 @@ mod tests {
 
     #[test]
     fn example_parses_and_resolves_paths() {
-        let s = parse(EXAMPLE).unwrap();
+        let s = Subject::parse_with(
+            EXAMPLE,
+            Path::new("/data/s/subject.toml"),
+            &names(),
+            Path::new("/refdata"),
+        )
+        .unwrap();
+        // The example's files are under the reference data folder.
+        assert!(s.trials[0].ik.starts_with("/refdata/opensim-models"));
+        assert!(s.model.as_ref().unwrap().starts_with("/refdata"));
+        let s = parse(&EXAMPLE.replace("$KNEEPLAN_REFDATA/", "")).unwrap();
         assert_eq!(s.side, Side::Right);
         assert!((s.mass_kg - 72.6).abs() < 1e-9);
         assert!(!s.knee.is_empty() && !s.degenerations.is_empty() && !s.trials.is_empty());
@@ -604,7 +634,7 @@ mod tests {
                 "'trial[0].exercise'",
             ),
             (
-                "ik = \"../../../shared/data/opensim-models/Gait2354_Simbody/subject01_walk1_ik.mot\"",
+                "ik = \"$KNEEPLAN_REFDATA/opensim-models/Gait2354_Simbody/subject01_walk1_ik.mot\"",
                 "ik = \"walk.c3d\"",
                 "'trial[0].ik'",
             ),
@@ -683,7 +713,13 @@ mod tests {
 
     #[test]
     fn missing_files_are_named() {
-        let s = Subject::parse(EXAMPLE, Path::new("/nowhere/subject.toml"), &names()).unwrap();
+        let s = Subject::parse_with(
+            EXAMPLE,
+            Path::new("/nowhere/subject.toml"),
+            &names(),
+            Path::new("/nowhere/refdata"),
+        )
+        .unwrap();
         let e = s.check_files().unwrap_err().to_string();
         assert!(
             e.contains("'trial[0].ik'") && e.contains("file not found"),

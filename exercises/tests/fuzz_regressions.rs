@@ -2,39 +2,11 @@
 //! `scripts/fuzz.sh`), and hand-made malformed files of the same kinds: each reader must
 //! refuse each of them with an error that names the file, without panicking.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// The stored inputs of one fuzz target, sorted by name.
-fn inputs(target: &str) -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fuzz_regressions")
-        .join(target);
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.is_file())
-        .collect();
-    v.sort();
-    assert!(!v.is_empty(), "no stored inputs in {}", dir.display());
-    v
-}
-
-/// Feeds every stored input of `target` to `read`; each must give an error naming the file.
+/// Feeds every stored input of `target` to `read` ([`kneeplan_testkit::fuzz::all_refused`]).
 fn all_refused<T, E: std::fmt::Display>(target: &str, read: impl Fn(&Path) -> Result<T, E>) {
-    for p in inputs(target) {
-        let name = p.file_name().unwrap().to_string_lossy().to_string();
-        match read(&p) {
-            Ok(_) => panic!("{name}: accepted"),
-            Err(e) => {
-                let msg = e.to_string();
-                println!("{name}: {msg}");
-                assert!(
-                    msg.contains(&name),
-                    "{name}: error does not name the file: {msg}"
-                );
-            }
-        }
-    }
+    kneeplan_testkit::fuzz::all_refused(Path::new(env!("CARGO_MANIFEST_DIR")), target, read);
 }
 
 /// The template names the subject files may name (as in the fuzz target).

@@ -3,8 +3,6 @@
 //! rays into 29 782 femoral triangles) as the knee solver calls it, with and without the
 //! Jacobian and parallel casting, and the hierarchy's build.
 
-use std::path::PathBuf;
-
 use atlas::bvh::Bvh;
 use atlas::dimensions::Side;
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -12,15 +10,8 @@ use msfe::knee::contact_mesh::{ContactMesh, ContactMeshParams};
 use msfe::knee::smith_2018::{EvalOptions, Formulation, PairContact, Smith2018, Smith2018Params};
 use nalgebra::Isometry3;
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

@@ -3,23 +3,14 @@
 //! solver over the same trial (501 frames, 11 muscles; divide by 501 for the time per
 //! frame). Each checks its answer.
 
-use std::path::PathBuf;
-
 use criterion::{criterion_group, criterion_main, Criterion};
 use msfe::io::ceinms::read_ceinms_subject;
 use msfe::ms::emg_assisted::{
     self as emg, AssistMode, CalibrationSettings, EmgSubject, HybridWeights,
 };
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

@@ -5,8 +5,6 @@
 //! and one frame's solve from the frame before's COMAK values (secondary speeds from that
 //! frame).
 
-use std::path::PathBuf;
-
 use criterion::{criterion_group, criterion_main, Criterion};
 use msfe::io::external_loads::ExternalLoads;
 use msfe::io::sto::read_table;
@@ -16,15 +14,8 @@ use msfe::knee::simulate::{frame_inputs, map_forces};
 use msfe::ms::model::MotionType;
 use msfe::ms::motion::{AccelerationMethod, Motion, MotionSettings};
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

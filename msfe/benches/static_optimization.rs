@@ -2,22 +2,13 @@
 //! data (`KNEEPLAN_REFDATA`, default `../shared/data`). Each bench also checks its answer:
 //! every frame must converge. `scripts/compare-opensim.sh` times OpenSim beside kneeplan.
 
-use std::path::PathBuf;
-
 use criterion::{criterion_group, criterion_main, Criterion};
 use msfe::io::setup::read_analyze_setup;
 use msfe::ms::static_optimization::SoSettings;
 use msfe::ms::tools::{self, TrialFiles};
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

@@ -4,7 +4,8 @@
 //!   ExternalLoads, setup files).
 //! * [`ms`]: the musculoskeletal model: multibody kinematics, muscle paths and wrapping,
 //!   muscle models, inverse dynamics and static optimisation.
-//! * [`knee`]: the knee's ligaments, contact and secondary kinematics.
+//! * [`ligament`]: ligament laws, shared by the musculoskeletal model and the knee.
+//! * [`knee`]: the knee's contact and secondary kinematics.
 //! * [`fe`]: biphasic finite elements of cartilage and menisci.
 //! * [`regions`]: tissue results reduced over cartilage regions.
 //! * [`pipeline`]: the stages composed for one trial.
@@ -13,6 +14,7 @@ pub mod error;
 pub mod fe;
 pub mod io;
 pub mod knee;
+pub mod ligament;
 pub mod ms;
 pub mod pipeline;
 pub mod regions;

@@ -4,6 +4,12 @@
 //! contact from those forces, the tissue response of the knee entry's cartilage to the contact
 //! pressure, and every field reduced per cartilage region.
 //!
+//! [`joint`] composes the joint-level stages (muscles, then the knee under their forces) and
+//! [`tissue`] the tissue stage on a joint run's pressures; every caller (plan evaluation, the
+//! mesh study, the tests) goes through these two. How each stage ended is a [`StageStatus`]
+//! (as a solver's status: a stage that did not converge at some frames still gives its
+//! results), and errors are kept for bad input.
+//!
 //! The stages exchange plain data: the knee stage takes the force table by actuator name
 //! (so the musculoskeletal model and the knee model may differ, as long as the knee-crossing
 //! muscles share names), and the tissue stage takes the per-triangle contact pressures of the
@@ -220,7 +226,7 @@ pub fn complete_kinematics(model: &Model, kinematics: &Table) -> Table {
 /// Muscle forces of `trial` with reserves ([`with_reserves`]): by the solver of `settings`,
 /// assisted by `emg` (static optimisation without it); the force table keeps the muscle and
 /// actuator columns.
-pub fn muscle_stage(
+fn muscle_stage(
     trial: &Trial,
     emg: Option<&EmgInput>,
     settings: &PipelineSettings,
@@ -403,7 +409,7 @@ impl KneeStage {
 /// The knee's secondary coordinates over `kinematics` (flexion and the other coordinates
 /// prescribed) under `forces` (by actuator name) and `external` loads, at the force table's
 /// times; `entry` names the atlas entry the knee carries (recorded in the pressures).
-pub fn knee_stage(
+fn knee_stage(
     knee: &KneeModel,
     kinematics: &Table,
     forces: &Table,
@@ -687,10 +693,8 @@ pub struct TissueResult {
     pub seconds: f64,
 }
 
-/// The finite element sub-models of `settings.structures` of `entry` under `pressures`,
-/// solved side by side: cartilage of `material`, menisci of the embedded Kuopio meniscus
-/// ([`crate::fe::kuopio_parameters::kuopio_meniscus`]).
-pub fn tissue_stage(
+/// [`tissue`]'s runs, a run that does not converge an error.
+fn tissue_stage(
     entry: &Entry,
     pressures: &JointPressures,
     material: &Biphasic,
@@ -764,4 +768,111 @@ pub fn tissue_stage(
             })
         })
         .collect()
+}
+
+/// How a stage ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "stage_status", rename_all = "kebab-case")]
+pub enum StageStatus {
+    Converged,
+    /// Solved except at these frames [s], whose results are left out (the knee) or are
+    /// the solver's last iterate (the muscles).
+    NotConverged {
+        at_s: Vec<f64>,
+    },
+    /// No result: what did not converge (a finite element run), where, and its solver's
+    /// status.
+    Failed {
+        what: String,
+        at: String,
+        status: String,
+    },
+}
+
+impl StageStatus {
+    fn of_frames(failed: &[f64]) -> StageStatus {
+        if failed.is_empty() {
+            StageStatus::Converged
+        } else {
+            StageStatus::NotConverged {
+                at_s: failed.to_vec(),
+            }
+        }
+    }
+
+    pub fn converged(&self) -> bool {
+        *self == StageStatus::Converged
+    }
+}
+
+/// What the joint-level stages take: a trial on the musculoskeletal model (with EMG to
+/// assist the muscles, if any) and the knee it is solved on.
+pub struct JointInput<'a> {
+    pub trial: &'a Trial,
+    pub emg: Option<&'a EmgInput<'a>>,
+    pub knee: &'a KneeModel,
+    /// The trial's coordinates for the knee (flexion and the prescribed coordinates).
+    pub kinematics: &'a Table,
+    pub external: Option<&'a ExternalLoads>,
+    /// The atlas entry the knee carries, recorded in the pressures.
+    pub entry: Option<&'a str>,
+}
+
+/// The joint-level stages' results and how each ended.
+#[derive(Clone, Debug)]
+pub struct JointRun {
+    pub muscles: MuscleStage,
+    pub muscles_status: StageStatus,
+    pub knee: KneeStage,
+    pub knee_status: StageStatus,
+}
+
+/// The muscle forces of the input's trial, then the knee's secondary coordinates and contact
+/// under them.
+pub fn joint(input: &JointInput, settings: &PipelineSettings) -> Result<JointRun> {
+    let muscles = muscle_stage(input.trial, input.emg, settings)?;
+    let knee = knee_stage(
+        input.knee,
+        input.kinematics,
+        &muscles.force,
+        input.external,
+        input.entry,
+        settings,
+    )?;
+    Ok(JointRun {
+        muscles_status: StageStatus::of_frames(&muscles.failed_times),
+        knee_status: StageStatus::of_frames(&knee.failed_times),
+        muscles,
+        knee,
+    })
+}
+
+/// The tissue stage's results, per structure that converged, and how it ended (failed when
+/// a structure's run did not converge).
+#[derive(Clone, Debug)]
+pub struct TissueRun {
+    pub results: Vec<TissueResult>,
+    pub status: StageStatus,
+}
+
+/// The finite element sub-models of `settings.structures` of `entry` under a joint run's
+/// `pressures`, solved side by side: cartilage of `material`, menisci of the embedded Kuopio
+/// meniscus ([`crate::fe::kuopio_parameters::kuopio_meniscus`]).
+pub fn tissue(
+    entry: &Entry,
+    pressures: &JointPressures,
+    material: &Biphasic,
+    settings: &PipelineSettings,
+) -> Result<TissueRun> {
+    match tissue_stage(entry, pressures, material, settings) {
+        Ok(results) => Ok(TissueRun {
+            results,
+            status: StageStatus::Converged,
+        }),
+        Err(MsfeError::NotConverged { what, at, status }) => Ok(TissueRun {
+            results: Vec::new(),
+            status: StageStatus::Failed { what, at, status },
+        }),
+        Err(e) => Err(e),
+    }
 }

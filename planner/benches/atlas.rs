@@ -9,13 +9,6 @@ use std::process::Command;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
-fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    p.is_dir().then_some(p)
-}
-
 fn kneeplan(args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
         .args(args)
@@ -54,7 +47,7 @@ fn build(d: &Path, out: &Path) {
 }
 
 fn bench(c: &mut Criterion) {
-    let Some(d) = refdata() else {
+    let Some(d) = kneeplan_testkit::refdata() else {
         eprintln!("reference data not found: set KNEEPLAN_REFDATA");
         return;
     };

@@ -2,7 +2,7 @@
 //! the setup, as `kneeplan plan` runs it) and warm (every evaluation from the cache: the
 //! decision layer — surrogate, safe-dose searches, ranking, routine).
 //!
-//! Targets (issue 7): cold ≤ 10 min on 2 cores, warm ≤ 1 s.
+//! Targets (issue 7): cold ≤ 10 min on 2 cores, warm ≤ 1 s; the plan's HTML report ≤ 50 ms.
 
 use std::sync::Mutex;
 use std::time::Instant;
@@ -51,6 +51,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("default_subject_warm", |b| {
         b.iter(|| plan(&inputs, &|_| {}).unwrap())
     });
+    g.bench_function("report_html", |b| b.iter(|| planner::report::plan_html(&p)));
     g.finish();
 }
 

@@ -27,8 +27,8 @@ use msfe::ms::fluit_2014::GrfSettings;
 use msfe::ms::model::Model;
 use msfe::ms::sartori_2014::EmgInput;
 use msfe::pipeline::{
-    contact_by_region, knee_stage, muscle_stage, tissue_stage, MuscleSolver, PipelineSettings,
-    TissueResult,
+    contact_by_region, joint, JointInput, JointRun, MuscleSolver, PipelineSettings, StageStatus,
+    TissueResult, TissueRun,
 };
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -198,13 +198,9 @@ pub fn evaluation_key(
 
 /// The name a finite element metric has in the plan, or None for one the plan does not judge.
 pub fn plan_metric(fe_metric: &str) -> Option<&'static str> {
-    match fe_metric {
-        "max_principal_stress" => Some("max_principal_stress_mpa"),
-        "max_shear_strain" => Some("max_shear_strain"),
-        "max_fibril_strain" => Some("max_fibril_strain"),
-        "fluid_pressure" => Some("fluid_pressure_mpa"),
-        _ => None,
-    }
+    msfe::fe::metrics::by_field(fe_metric)
+        .filter(|m| m.judged)
+        .map(|m| m.name)
 }
 
 /// `y` sampled at `t` (linear, held at the ends).
@@ -278,7 +274,17 @@ pub fn joint_stages(
         _ => None,
     };
     let ms_trial = trial.ms_trial(models.ms_model.clone());
-    let ms = muscle_stage(&ms_trial, emg.as_ref(), p)?;
+    let input = JointInput {
+        trial: &ms_trial,
+        emg: emg.as_ref(),
+        knee: &models.knee,
+        kinematics: &trial.kinematics,
+        external: Some(&trial.external_loads),
+        entry: Some(&models.entry.manifest.id),
+    };
+    let JointRun {
+        muscles: ms, knee, ..
+    } = joint(&input, p)?;
     diagnostics.ms_frames = ms.frames;
     diagnostics.ms_failed_times_s = ms.failed_times.clone();
     diagnostics.ms_max_residual_nm = ms.max_residual;
@@ -291,14 +297,6 @@ pub fn joint_stages(
         emg_correlation: mean(ms.emg.iter().map(|t| t.correlation)),
         gains: ms.gains.clone(),
     };
-    let knee = knee_stage(
-        &models.knee,
-        &trial.kinematics,
-        &ms.force,
-        Some(&trial.external_loads),
-        Some(&models.entry.manifest.id),
-        p,
-    )?;
     diagnostics.knee_frames = knee.time.len();
     diagnostics.knee_failed_times_s = knee.failed_times.clone();
     diagnostics.knee_max_residual = knee.max_residual;
@@ -307,15 +305,11 @@ pub fn joint_stages(
     let static_optimization = if ms.solver != MuscleSolver::StaticOptimization
         && template.resolve_dose(&Dose::new())? == *dose
     {
-        let so = muscle_stage(&ms_trial, None, p)?;
-        let k = knee_stage(
-            &models.knee,
-            &trial.kinematics,
-            &so.force,
-            Some(&trial.external_loads),
-            Some(&models.entry.manifest.id),
-            p,
-        )?;
+        let JointRun {
+            muscles: so,
+            knee: k,
+            ..
+        } = joint(&JointInput { emg: None, ..input }, p)?;
         let (peak, share) = k.peak_tf();
         diagnostics
             .seconds
@@ -389,7 +383,11 @@ pub fn evaluate(
     let mut plateau = None;
     if tissue {
         let fe_started = Instant::now();
-        let results = tissue_stage(&models.entry, &knee.pressures, &models.material, p)?;
+        let TissueRun { results, status } =
+            msfe::pipeline::tissue(&models.entry, &knee.pressures, &models.material, p)?;
+        if let StageStatus::Failed { what, at, status } = status {
+            return Err(msfe::MsfeError::NotConverged { what, at, status }.into());
+        }
         diagnostics
             .seconds
             .insert("tissue".into(), fe_started.elapsed().as_secs_f64());

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Result};
 use clap::Subcommand;
+use msfe::fe::metrics::TISSUE_METRICS;
 use msfe::fe::verification::{
     convergence_study, problem_names, run_problem, Verification, CONVERGENCE_CASES,
     FEBIO_UC_BLOCK_WALL_S,
@@ -286,10 +287,10 @@ const NOISE_FLOOR_FRACTION: f64 = 0.05;
 
 /// Tissue metrics of the plan, in the order of the table.
 const KNEE_METRICS: [&str; 4] = [
-    "max_principal_stress_mpa",
-    "max_shear_strain",
-    "max_fibril_strain",
-    "fluid_pressure_mpa",
+    TISSUE_METRICS[0].name,
+    TISSUE_METRICS[1].name,
+    TISSUE_METRICS[2].name,
+    TISSUE_METRICS[3].name,
 ];
 
 /// Output of `fe convergence --knee --json` (`schema_version` 1).
@@ -401,7 +402,7 @@ fn sig4(v: f64) -> String {
 }
 
 fn knee_convergence(args: &ConvergenceArgs) -> Result<ExitCode> {
-    use msfe::pipeline::tissue_stage;
+    use msfe::pipeline::{tissue, StageStatus};
     use planner::evaluate::EvaluationSettings;
     use planner::subject_models::{
         default_subject, subject_knee, subject_models, subject_templates, KneeSource,
@@ -465,8 +466,12 @@ fn knee_convergence(args: &ConvergenceArgs) -> Result<ExitCode> {
         s.fe.elements = m.elements;
         s.fe.layers = m.layers;
         let t = Instant::now();
-        let results = tissue_stage(&models.entry, &knee.pressures, &models.material, &s)
+        let run = tissue(&models.entry, &knee.pressures, &models.material, &s)
             .map_err(|e| anyhow!("tissue stage at mesh {m}: {e}"))?;
+        if let StageStatus::Failed { what, at, status } = &run.status {
+            bail!("tissue stage at mesh {m}: {what} did not converge at {at} ({status})");
+        }
+        let results = run.results;
         let wall = t.elapsed().as_secs_f64();
         runs.push((
             *m,

@@ -14,6 +14,7 @@ pub mod planning;
 pub mod ranking;
 pub mod report;
 pub mod routine;
+pub mod run_file;
 pub mod safe_dose;
 pub mod slurm;
 pub mod subject_models;

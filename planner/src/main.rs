@@ -86,6 +86,9 @@ enum Noun {
     Cohort(cohort_cmd::CohortArgs),
     /// Sweep one loading threshold and show how ranking and routine change (from the cache).
     Tune(plan_cmd::TuneArgs),
+    /// A plan made again from the `run.json` it wrote (every input, resolved), from the
+    /// run's cache or cold; checks the ranking and routine against the run's plan.json.
+    Replay(plan_cmd::ReplayArgs),
     /// Validation against measured data: the joint loads beside instrumented implants.
     #[command(subcommand)]
     Validate(validate_cmd::ValidateVerb),
@@ -427,6 +430,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Noun::Plan(args) => plan_cmd::run_plan(args),
         Noun::Cohort(args) => cohort_cmd::run(args),
         Noun::Tune(args) => plan_cmd::run_tune(args),
+        Noun::Replay(args) => plan_cmd::run_replay(args),
         Noun::Validate(verb) => validate_cmd::run_cmd(verb),
         Noun::Atlas(verb) => atlas_cmd(verb),
         Noun::Knee(KneeVerbs::Trial(verb)) => knee_cmd::run_cmd(verb),

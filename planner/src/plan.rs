@@ -63,28 +63,23 @@ pub struct Metric {
     pub unit: &'static str,
 }
 
-/// The metrics every region is judged by, in report order.
+/// The metric of a judged tissue quantity ([`msfe::fe::metrics::TISSUE_METRICS`]).
+const fn tissue(k: usize) -> Metric {
+    let m = &msfe::fe::metrics::TISSUE_METRICS[k];
+    Metric {
+        name: m.name,
+        label: m.label,
+        unit: m.unit,
+    }
+}
+
+/// The metrics every region is judged by, in report order: the judged tissue quantities,
+/// then the knee stage's contact pressure.
 pub const METRICS: [Metric; 5] = [
-    Metric {
-        name: "max_principal_stress_mpa",
-        label: "max principal stress",
-        unit: "MPa",
-    },
-    Metric {
-        name: "max_shear_strain",
-        label: "max shear strain",
-        unit: "",
-    },
-    Metric {
-        name: "max_fibril_strain",
-        label: "fibril strain",
-        unit: "",
-    },
-    Metric {
-        name: "fluid_pressure_mpa",
-        label: "fluid pressure",
-        unit: "MPa",
-    },
+    tissue(0),
+    tissue(1),
+    tissue(2),
+    tissue(3),
     Metric {
         name: "contact_pressure_mpa",
         label: "contact pressure",

@@ -12,6 +12,7 @@ use planner::limits::{LimitOverride, LimitsTable};
 use planner::plan::PlanOutput;
 use planner::planning::{plan, PlanInputs, PlanSettings};
 use planner::routine::RoutineSettings;
+use planner::run_file::{InputFile, RunFile, RUN_SCHEMA_VERSION};
 use planner::subject_models::{
     default_subject, subject_knee, subject_models, subject_summary, KneeSource,
 };
@@ -72,13 +73,13 @@ struct Loaded {
     atlas: planner::plan::AtlasSummary,
 }
 
-fn load(subject: Option<&Path>, options: &PlanOptions, cache: Option<&Cache>) -> Result<Loaded> {
+fn load(subject: Option<&Path>, atlas: Option<&Path>, cache: Option<&Cache>) -> Result<Loaded> {
     let names = exercises::library::names();
     let (s, default) = match subject {
         Some(p) => (exercises::subject::Subject::load(p, &names)?, false),
         None => (default_subject()?, true),
     };
-    let source = match &options.atlas {
+    let source = match atlas {
         Some(a) => KneeSource::Atlas(a),
         None => KneeSource::Parametric,
     };
@@ -129,36 +130,53 @@ fn limits_table(options: &PlanOptions) -> Result<LimitsTable> {
     })
 }
 
-/// The inputs of a plan of `loaded` under `options`.
-fn plan_inputs<'a>(
-    loaded: &'a Loaded,
-    options: &PlanOptions,
-    limits: &'a LimitsTable,
-    cache: Option<&'a Mutex<Cache>>,
-) -> Result<PlanInputs<'a>> {
-    let settings = settings(options)?;
+/// The inputs of a plan from the command line, resolved: what `run.json` records.
+fn resolve(subject: Option<&Path>, options: &PlanOptions, cache: &Path) -> Result<RunFile> {
     let overrides = options
         .limit
         .iter()
         .map(|l| LimitOverride::parse(l, "--limit"))
         .collect::<std::result::Result<Vec<_>, _>>()?;
+    Ok(RunFile {
+        schema_version: RUN_SCHEMA_VERSION,
+        code_version: planner::evaluate::code_version(),
+        subject: subject.map(InputFile::read).transpose()?,
+        atlas: options
+            .atlas
+            .as_ref()
+            .map(|a| InputFile::read(&a.join("atlas.toml")))
+            .transpose()?,
+        cache: std::path::absolute(cache).unwrap_or_else(|_| cache.to_path_buf()),
+        settings: settings(options)?,
+        limits: limits_table(options)?,
+        overrides,
+        routine: routine_settings(options)?,
+    })
+}
+
+/// The inputs of a plan of `loaded` under `run`.
+fn plan_inputs<'a>(
+    loaded: &'a Loaded,
+    run: &'a RunFile,
+    cache: Option<&'a Mutex<Cache>>,
+) -> Result<PlanInputs<'a>> {
     Ok(PlanInputs {
         models: &loaded.models,
         subject: loaded.inputs_subject.clone(),
         atlas: loaded.atlas.clone(),
         templates: planner::subject_models::subject_templates(
             &loaded.models.subject,
-            &settings.exercises,
+            &run.settings.exercises,
         )?,
-        limits,
-        overrides,
-        routine: routine_settings(options)?,
-        settings,
+        limits: &run.limits,
+        overrides: run.overrides.clone(),
+        routine: run.routine.clone(),
+        settings: run.settings.clone(),
         cache,
     })
 }
 
-/// Plans one subject, writing `plan.json` and `report.html` into `out`.
+/// Plans one subject, writing `plan.json`, `report.html` and `run.json` into `out`.
 fn plan_subject(
     subject: Option<&Path>,
     out: &Path,
@@ -166,15 +184,23 @@ fn plan_subject(
     cache_path: &Path,
     quiet: bool,
 ) -> Result<PlanOutput> {
-    let cache = Mutex::new(Cache::open(cache_path)?);
+    let run = resolve(subject, options, cache_path)?;
+    plan_run(&run, out, quiet)
+}
+
+/// Makes the plan `run` describes, writing `plan.json`, `report.html` and `run.json` into
+/// `out`.
+pub fn plan_run(run: &RunFile, out: &Path, quiet: bool) -> Result<PlanOutput> {
+    let cache = Mutex::new(Cache::open(&run.cache)?);
+    let subject = run.subject.as_ref().map(|s| s.path.as_path());
+    let atlas = run.atlas_dir();
     let loaded = {
         let c = cache
             .lock()
             .map_err(|_| anyhow::anyhow!("the cache's lock was poisoned"))?;
-        load(subject, options, Some(&*c))?
+        load(subject, atlas.as_deref(), Some(&*c))?
     };
-    let limits = limits_table(options)?;
-    let inputs = plan_inputs(&loaded, options, &limits, Some(&cache))?;
+    let inputs = plan_inputs(&loaded, run, Some(&cache))?;
     let bar = indicatif::ProgressBar::new(2 * inputs.templates.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} evaluations {elapsed} {msg}")
@@ -197,6 +223,10 @@ fn plan_subject(
     write_atomic(
         &out.join("report.html"),
         planner::report::plan_html(&p).as_bytes(),
+    )?;
+    write_atomic(
+        &out.join("run.json"),
+        serde_json::to_string_pretty(run)?.as_bytes(),
     )?;
     Ok(p)
 }
@@ -340,11 +370,15 @@ pub fn run_tune(args: TuneArgs) -> Result<ExitCode> {
             cache_path.display()
         );
     }
+    let run = resolve(args.subject.as_deref(), &args.options, &cache_path)?;
     let cache = Cache::open(&cache_path)?;
-    let loaded = load(args.subject.as_deref(), &args.options, Some(&cache))?;
-    let limits = limits_table(&args.options)?;
+    let loaded = load(
+        args.subject.as_deref(),
+        args.options.atlas.as_deref(),
+        Some(&cache),
+    )?;
     let cached = cache.of_subject(&loaded.models.subject.id)?;
-    let inputs = plan_inputs(&loaded, &args.options, &limits, None)?;
+    let inputs = plan_inputs(&loaded, &run, None)?;
     let bound = if args.lower {
         planner::tune::Bound::Lower
     } else {
@@ -395,4 +429,85 @@ pub fn run_tune(args: TuneArgs) -> Result<ExitCode> {
         say!("-> {}", args.out.join("tune.html").display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args)]
+#[command(after_help = "Examples:
+  kneeplan plan --subject patient.toml --out plan/
+  kneeplan replay plan/run.json --out replayed/            # from the run's cache
+  kneeplan replay plan/run.json --out replayed/ --cold     # every evaluation anew")]
+pub struct ReplayArgs {
+    /// The run file a plan wrote (`<out>/run.json`).
+    pub run: PathBuf,
+    #[arg(long, default_value = "kneeplan-replay")]
+    pub out: PathBuf,
+    /// Evaluate everything anew, in a fresh cache `<out>/cache.sqlite`, instead of the run's.
+    #[arg(long)]
+    pub cold: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The part of a plan a replay must reproduce: its ranking and its routine.
+fn decisions(p: &serde_json::Value) -> serde_json::Value {
+    serde_json::json!([p.get("ranking"), p.get("routine")])
+}
+
+/// `kneeplan replay`: the plan of a run file made again; exit 1 when the run's own
+/// `plan.json` lies beside it and the replay's ranking or routine differ from it.
+pub fn run_replay(args: ReplayArgs) -> Result<ExitCode> {
+    let mut run = RunFile::load(&args.run)?;
+    run.check_inputs()?;
+    if args.cold {
+        let fresh = args.out.join("cache.sqlite");
+        if fresh.exists() {
+            bail!(
+                "{}: a cache is already there; --cold replays into a fresh one",
+                fresh.display()
+            );
+        }
+        run.cache = fresh;
+    }
+    if !run.same_code() && !args.json {
+        eprintln!(
+            "note: the run was made by kneeplan {}, this is {}: its cached evaluations are not \
+             reused (their keys hold the code version)",
+            run.code_version,
+            planner::evaluate::code_version()
+        );
+    }
+    let p = plan_run(&run, &args.out, args.json)?;
+    let original = args
+        .run
+        .parent()
+        .map(|d| d.join("plan.json"))
+        .filter(|f| f.is_file());
+    let reproduced = match &original {
+        Some(f) => {
+            let text =
+                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+            let before: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a plan", f.display()))?;
+            Some(decisions(&before) == decisions(&serde_json::to_value(&p)?))
+        }
+        None => None,
+    };
+    if args.json {
+        let mut v = summary_json(&p, &args.out);
+        v["reproduced"] = serde_json::json!(reproduced);
+        say!("{v}");
+    } else {
+        say!("{}", planner::report::terminal_summary(&p));
+        match (&original, reproduced) {
+            (Some(f), Some(true)) => say!("ranking and routine as in {}", f.display()),
+            (Some(f), _) => say!("ranking or routine differ from {}", f.display()),
+            (None, _) => say!("no plan.json beside the run file to compare with"),
+        }
+        say!("-> {}", args.out.join("report.html").display());
+    }
+    Ok(if reproduced == Some(false) {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

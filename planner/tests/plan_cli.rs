@@ -180,6 +180,25 @@ fn the_default_subject_plans_end_to_end_then_replans_and_tunes_from_the_cache() 
         .unwrap()
         .contains("exceed the daily damage allowance")));
 
+    // The run file the plan wrote replays it: from the run's cache nothing is evaluated, and
+    // the ranking and routine are the plan's.
+    let replayed = dir.path().join("replayed");
+    let (code, stdout, stderr) = kneeplan(&[
+        "replay",
+        out.join("run.json").to_str().unwrap(),
+        "--out",
+        replayed.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(r["reproduced"], true, "{r}");
+    assert_eq!(cache_rows(&cache), rows, "a warm replay must not simulate");
+    let again = json(&replayed.join("plan.json"));
+    assert_eq!(again["routine"], strict["routine"]);
+    assert_eq!(again["ranking"], strict["ranking"]);
+    assert!(replayed.join("run.json").is_file() && replayed.join("report.html").is_file());
+
     // Tuning sweeps a threshold over the cached evaluations only.
     let tune = dir.path().join("tune");
     let (code, stdout, stderr) = kneeplan(&[
@@ -243,6 +262,58 @@ fn the_default_subject_plans_end_to_end_then_replans_and_tunes_from_the_cache() 
     assert_eq!(ranked[0], 0, "{t}");
     let csv = std::fs::read_to_string(tune.join("tune.csv")).unwrap();
     assert!(csv.contains("max_fibril_strain"), "{csv}");
+}
+
+#[test]
+fn a_plan_replays_cold_to_the_same_ranking_and_routine() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plan");
+    let s = settings(dir.path());
+    let (code, _, stderr) = kneeplan(&[
+        "plan",
+        "--out",
+        out.to_str().unwrap(),
+        "--exercises",
+        "seated_knee_extension",
+        "--settings",
+        s.to_str().unwrap(),
+        "--limit",
+        "tibial_*.max_shear_strain=..0.5",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let run = json(&out.join("run.json"));
+    // The resolved inputs, not the paths they came from.
+    assert_eq!(run["settings"]["exercises"][0], "seated_knee_extension");
+    assert_eq!(run["overrides"][0]["upper"], 0.5);
+    assert!(run["subject"].is_null() && run["atlas"].is_null());
+    let replayed = dir.path().join("replayed");
+    let (code, stdout, stderr) = kneeplan(&[
+        "replay",
+        out.join("run.json").to_str().unwrap(),
+        "--out",
+        replayed.to_str().unwrap(),
+        "--cold",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(r["reproduced"], true, "{r}");
+    // Cold: every evaluation again, in the replay's own cache.
+    assert_eq!(
+        cache_rows(&replayed.join("cache.sqlite")),
+        cache_rows(&out.join("cache.sqlite"))
+    );
+    // A second cold replay into the same folder is refused: its cache is no longer fresh.
+    let (code, _, stderr) = kneeplan(&[
+        "replay",
+        out.join("run.json").to_str().unwrap(),
+        "--out",
+        replayed.to_str().unwrap(),
+        "--cold",
+    ]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("fresh"), "{stderr}");
 }
 
 #[test]
@@ -353,8 +424,7 @@ fn bad_subject_files_and_options_are_refused_by_name() {
 /// measured walk is imported from the shipped data and planned beside a library template.
 #[test]
 fn a_subject_built_from_the_shipped_data_plans_end_to_end() {
-    let Some(_) = kneeplan_refdata() else {
-        eprintln!("skipped: reference data not found (set KNEEPLAN_REFDATA)");
+    let Some(refdata) = kneeplan_testkit::refdata() else {
         return;
     };
     let subject =
@@ -362,18 +432,27 @@ fn a_subject_built_from_the_shipped_data_plans_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("plan");
     let s = settings(dir.path());
-    let (code, _, stderr) = kneeplan(&[
-        "plan",
-        "--subject",
-        subject.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--exercises",
-        "measured_walk1,stationary_cycling",
-        "--settings",
-        s.to_str().unwrap(),
-        "--json",
-    ]);
+    // The example names its files under $KNEEPLAN_REFDATA.
+    let run = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
+        .env("KNEEPLAN_REFDATA", &refdata)
+        .args([
+            "plan",
+            "--subject",
+            subject.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--exercises",
+            "measured_walk1,stationary_cycling",
+            "--settings",
+            s.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    let (code, stderr) = (
+        run.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&run.stderr),
+    );
     assert_eq!(code, 0, "{stderr}");
     let plan = json(&out.join("plan.json"));
     assert_eq!(plan["subject"]["id"], "example01");
@@ -398,17 +477,4 @@ fn a_subject_built_from_the_shipped_data_plans_end_to_end() {
         .unwrap();
     // The parametric knee measures to its requested widths within a millimetre.
     assert!((w - 76.0).abs() < 1.0, "{w}");
-}
-
-fn kneeplan_refdata() -> Option<PathBuf> {
-    let d = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    if d.is_dir() {
-        Some(d)
-    } else if std::env::var_os("KNEEPLAN_REQUIRE_REFDATA").is_some() {
-        panic!("reference data required but not found at {}", d.display());
-    } else {
-        None
-    }
 }

@@ -1,32 +1,9 @@
-//! Shared helpers for the verification tests: where the reference data is, and per-column
-//! comparison of storage tables.
-
-use std::path::PathBuf;
+//! Shared helpers for the verification tests: where the reference data is
+//! ([`kneeplan_testkit`]), per-column comparison of storage tables, and the reference cases.
 
 use msfe::io::sto::{read_sto, Table};
 
-/// The reference data folder: `KNEEPLAN_REFDATA`, or `../shared/data` beside the checkout.
-/// `None` (after saying so) when it is missing, unless `KNEEPLAN_REQUIRE_REFDATA` is set, as
-/// in CI, where a missing folder fails the test.
-pub fn refdata() -> Option<PathBuf> {
-    let p = std::env::var_os("KNEEPLAN_REFDATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    if p.is_dir() {
-        return Some(p);
-    }
-    if std::env::var_os("KNEEPLAN_REQUIRE_REFDATA").is_some() {
-        panic!(
-            "reference data not found at {} (KNEEPLAN_REQUIRE_REFDATA is set)",
-            p.display()
-        );
-    }
-    eprintln!(
-        "skipped: reference data not found at {} (set KNEEPLAN_REFDATA)",
-        p.display()
-    );
-    None
-}
+pub use kneeplan_testkit::refdata;
 
 /// Per-column comparison of a result with a reference on the reference's time grid
 /// (linear interpolation of the result), over the overlapping window.
@@ -62,9 +39,10 @@ impl Comparison {
     }
 }
 
+/// Compares every reference column that `skip` keeps and the result has
+/// ([`kneeplan_testkit::series::compare`]); panics, failing the test, on a column that cannot
+/// be compared (NaN or infinite samples, no overlapping time) and when no column was.
 pub fn compare(result: &Table, reference: &Table, skip: impl Fn(&str) -> bool) -> Comparison {
-    let t0 = result.time[0].max(reference.time[0]) - 1e-9;
-    let t1 = result.time[result.nrows() - 1].min(reference.time[reference.nrows() - 1]) + 1e-9;
     let mut c = Comparison::default();
     for (k, label) in reference.labels.iter().enumerate() {
         if skip(label) {
@@ -74,25 +52,27 @@ pub fn compare(result: &Table, reference: &Table, skip: impl Fn(&str) -> bool) -
             c.missing.push(label.clone());
             continue;
         };
-        let (mut ss, mut mx, mut tmax, mut n) = (0.0, 0.0, 0.0, 0usize);
-        for (r, &t) in reference.time.iter().enumerate() {
-            if t < t0 || t > t1 {
-                continue;
-            }
-            let d = result.interp(i, t) - reference.columns[k][r];
-            ss += d * d;
-            n += 1;
-            if d.abs() > mx {
-                mx = d.abs();
-                tmax = t;
-            }
-        }
-        if n > 0 {
-            c.columns += 1;
-            c.per_column
-                .push((label.clone(), (ss / n as f64).sqrt(), mx, tmax));
-        }
+        let d = kneeplan_testkit::series::compare(
+            (&result.time, &result.columns[i]),
+            (&reference.time, &reference.columns[k]),
+        )
+        .unwrap_or_else(|e| {
+            panic!(
+                "{} against {}, column '{label}': {e}",
+                result.path.display(),
+                reference.path.display()
+            )
+        });
+        c.columns += 1;
+        c.per_column.push((label.clone(), d.rms, d.max, d.at));
     }
+    assert!(
+        c.columns > 0,
+        "{} against {}: no column compared (missing: {:?})",
+        result.path.display(),
+        reference.path.display(),
+        c.missing
+    );
     c
 }
 
@@ -182,5 +162,52 @@ pub mod comak_walking {
             &knee.contact(),
             &mut |_| {},
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(labels: &[&str], time: &[f64], rows: &[&[f64]]) -> Table {
+        let mut t = Table::new("t", labels.iter().map(|l| l.to_string()).collect());
+        for (time, row) in time.iter().zip(rows) {
+            t.push_row(*time, row);
+        }
+        t
+    }
+
+    #[test]
+    fn equal_columns_compare_to_zero_and_a_missing_one_is_listed() {
+        let a = table(&["x"], &[0.0, 1.0], &[&[1.0], &[2.0]]);
+        let b = table(&["x", "y"], &[0.0, 1.0], &[&[1.0, 0.0], &[2.0, 0.0]]);
+        let c = compare(&a, &b, |_| false);
+        assert_eq!(c.columns, 1);
+        assert!(c.worst_rms().1 < 1e-12);
+        assert_eq!(c.missing, vec!["y".to_string()]);
+    }
+
+    #[test]
+    #[should_panic(expected = "not finite")]
+    fn a_nan_result_fails_the_comparison() {
+        let a = table(&["x"], &[0.0, 1.0], &[&[1.0], &[f64::NAN]]);
+        let b = table(&["x"], &[0.0, 1.0], &[&[1.0], &[2.0]]);
+        compare(&a, &b, |_| false);
+    }
+
+    #[test]
+    #[should_panic(expected = "no overlap")]
+    fn times_that_do_not_overlap_fail_the_comparison() {
+        let a = table(&["x"], &[0.0, 1.0], &[&[1.0], &[2.0]]);
+        let b = table(&["x"], &[5.0, 6.0], &[&[1.0], &[2.0]]);
+        compare(&a, &b, |_| false);
+    }
+
+    #[test]
+    #[should_panic(expected = "no column compared")]
+    fn nothing_compared_fails() {
+        let a = table(&["x"], &[0.0, 1.0], &[&[1.0], &[2.0]]);
+        let b = table(&["y"], &[0.0, 1.0], &[&[1.0], &[2.0]]);
+        compare(&a, &b, |_| false);
     }
 }

@@ -14,10 +14,11 @@ use msfe::ms::model::Model;
 use msfe::ms::tools::inverse_dynamics;
 use nalgebra::Vector3;
 
-fn subject() -> Subject {
+/// The example subject, its files under the reference data folder `root`.
+fn subject(root: &Path) -> Subject {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../exercises/data/example_subject.toml");
     let text = std::fs::read_to_string(&p).unwrap();
-    Subject::parse(&text, &p, &names()).unwrap()
+    Subject::parse_with(&text, &p, &names(), root).unwrap()
 }
 
 fn model(root: &Path) -> Model {
@@ -50,7 +51,7 @@ fn every_template_runs_through_inverse_dynamics() {
     let Some(root) = kneeplan_tests::refdata() else {
         return;
     };
-    let (s, m) = (subject(), model(&root));
+    let (s, m) = (subject(&root), model(&root));
     for tpl in library().unwrap() {
         let t = instantiate(&tpl, &s, &Dose::new()).unwrap();
         let tab = id(&t, &m);
@@ -87,7 +88,7 @@ fn walking_moments_match_opensim_inverse_dynamics_of_a_measured_walk() {
     let Some(root) = kneeplan_tests::refdata() else {
         return;
     };
-    let (s, m) = (subject(), model(&root));
+    let (s, m) = (subject(&root), model(&root));
     let g = root.join("opensim-models/Gait2354_Simbody/OutputReference/ResultsInverseDynamics/inverse_dynamics.sto");
     let reference = read_sto(&g).unwrap();
     // Right stance of subject01_walk1: heel strike 0.617 s, toe off 1.408 s (right vertical
@@ -135,7 +136,7 @@ fn knee_extension_moment_is_the_static_moment_of_shank_foot_and_weight() {
     let Some(root) = kneeplan_tests::refdata() else {
         return;
     };
-    let (s, m) = (subject(), model(&root));
+    let (s, m) = (subject(&root), model(&root));
     let tpl = find("seated_knee_extension", &[]).unwrap();
     let t = instantiate(&tpl, &s, &Dose::new()).unwrap();
     let tab = id(&t, &m);

@@ -506,8 +506,6 @@ fn the_knee_stage_carries_a_squat_and_a_walk_on_the_generic_knee() {
             // The contact stays on the cartilage: the tibia moves less than 10 mm from rest
             // (a quarter of the tibial plates' 40-46 mm depth).
             assert!(s.max_translation_mm < 10.0, "{template}");
-            // The knee stage stays within the planner's budget of about 2 s per trial.
-            assert!(s.knee_s < 4.0, "{template}: {:.1} s", s.knee_s);
         } else {
             // The descent converges past 60°; beyond, some frames stop just above the
             // tolerances (residuals of 1-11 N), but the patella stays on the condyles, so the

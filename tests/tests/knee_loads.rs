@@ -1,6 +1,6 @@
 //! Joint-level loads of the exercise templates on the default subject, as `kneeplan plan`
-//! computes them (`msfe::pipeline::muscle_stage` on the generic pin-knee model with
-//! reserves, then `msfe::pipeline::knee_stage` on its JAM-style variant with the default
+//! computes them (`msfe::pipeline::joint`: the muscle stage on the generic pin-knee model with
+//! reserves, then the knee stage on its JAM-style variant with the default
 //! parametric knee), against published in-vivo and model values.
 //!
 //! `KNEE_LOADS=walk,squat,...` picks the templates of the report test (default: level walking
@@ -22,7 +22,7 @@ use msfe::knee::smith_2018::EvalOptions;
 use msfe::ms::kinematics::Kinematics;
 use msfe::ms::model::Model;
 use msfe::ms::path::path_length;
-use msfe::pipeline::{knee_stage, muscle_stage, PipelineSettings};
+use msfe::pipeline::{joint, JointInput, PipelineSettings};
 
 const G: f64 = 9.80665;
 
@@ -119,16 +119,20 @@ fn loads(knee: &KneeModel, template: &str, dose: &Dose) -> Loads {
     .unwrap();
     let settings = PipelineSettings::default();
     let pin = scaled(REFERENCE_HEIGHT_M, REFERENCE_MASS_KG).unwrap();
-    let ms = muscle_stage(&trial.ms_trial(pin.clone()), None, &settings).unwrap();
-    let ks = knee_stage(
-        knee,
-        &trial.kinematics,
-        &ms.force,
-        Some(&trial.external_loads),
-        None,
+    let ms_trial = trial.ms_trial(pin.clone());
+    let run = joint(
+        &JointInput {
+            trial: &ms_trial,
+            emg: None,
+            knee,
+            kinematics: &trial.kinematics,
+            external: Some(&trial.external_loads),
+            entry: None,
+        },
         &settings,
     )
     .unwrap();
+    let (ms, ks) = (run.muscles, run.knee);
     let bw = REFERENCE_MASS_KG * G;
     let flex = pin.coord_id("knee_angle_r").unwrap().index();
     let col = |name: &str| ms.force.column_index(name);

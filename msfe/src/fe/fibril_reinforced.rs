@@ -19,8 +19,8 @@
 //! they were fitted with. Measured (`msfe/tests/kuopio_unconfined.rs`): a 4 × 4 × 2 mm block
 //! compressed 10 % in 1 s then peaks at 0.046 MPa, of which the fibrils carry 0.018 MPa (the
 //! matrix alone, undrained, 3 G_m ε = 0.028 MPa), with no tension–compression nonlinearity
-//! left; with ρ_z C and ρ_z it peaks at 0.41 MPa against 0.13 MPa at 100 s, and in the knee
-//! sub-model a 5 MPa contact no longer stretches the surface fibrils by 30–40 %.
+//! left, and in the knee sub-model a 5 MPa contact stretches the surface fibrils by 30–40 %;
+//! with ρ_z C and ρ_z the block peaks at 0.41 MPa against 0.13 MPa at 100 s.
 //!
 //! Fibril directions in the local frame of the point (t split-line or circumferential,
 //! s in-plane perpendicular, n surface normal: the columns of [`PointFrame::axes`]):

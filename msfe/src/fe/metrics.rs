@@ -44,14 +44,70 @@ pub fn fibril_strain(f: &Matrix3<f64>, fibres: &[Vector3<f64>]) -> f64 {
         .fold(0.0f64, f64::max)
 }
 
-/// The names of the quantities, in the order of [`TissueMetrics::values`].
-pub const METRICS: [&str; 5] = [
-    "max_principal_stress",
-    "max_shear_strain",
-    "max_fibril_strain",
-    "fluid_pressure",
-    "fluid_velocity",
+/// A tissue quantity: its field name in the FE results, the name plans, limits and reports
+/// give it (with its unit where it has one), its label and unit, and whether plans judge
+/// regions by it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TissueMetric {
+    pub field: &'static str,
+    pub name: &'static str,
+    pub label: &'static str,
+    pub unit: &'static str,
+    pub judged: bool,
+}
+
+/// The quantities, in the order of [`TissueMetrics::values`].
+pub const TISSUE_METRICS: [TissueMetric; 5] = [
+    TissueMetric {
+        field: "max_principal_stress",
+        name: "max_principal_stress_mpa",
+        label: "max principal stress",
+        unit: "MPa",
+        judged: true,
+    },
+    TissueMetric {
+        field: "max_shear_strain",
+        name: "max_shear_strain",
+        label: "max shear strain",
+        unit: "",
+        judged: true,
+    },
+    TissueMetric {
+        field: "max_fibril_strain",
+        name: "max_fibril_strain",
+        label: "fibril strain",
+        unit: "",
+        judged: true,
+    },
+    TissueMetric {
+        field: "fluid_pressure",
+        name: "fluid_pressure_mpa",
+        label: "fluid pressure",
+        unit: "MPa",
+        judged: true,
+    },
+    TissueMetric {
+        field: "fluid_velocity",
+        name: "fluid_velocity_mm_s",
+        label: "fluid velocity",
+        unit: "mm/s",
+        judged: false,
+    },
 ];
+
+/// The field names of the quantities, in the order of [`TissueMetrics::values`].
+pub const METRICS: [&str; 5] = [
+    TISSUE_METRICS[0].field,
+    TISSUE_METRICS[1].field,
+    TISSUE_METRICS[2].field,
+    TISSUE_METRICS[3].field,
+    TISSUE_METRICS[4].field,
+];
+
+/// The quantity whose FE field is `field`.
+pub fn by_field(field: &str) -> Option<&'static TissueMetric> {
+    TISSUE_METRICS.iter().find(|m| m.field == field)
+}
 
 impl TissueMetrics {
     /// The quantities at deformation gradient `f` with solid second Piola–Kirchhoff stress
@@ -126,6 +182,23 @@ impl TissueMetrics {
 mod tests {
     use super::*;
     use crate::fe::material::to_voigt;
+
+    #[test]
+    fn metric_names_are_declared_once_and_distinct() {
+        let mut names: Vec<&str> = TISSUE_METRICS.iter().map(|m| m.name).collect();
+        names.extend(METRICS);
+        let n = names.len();
+        names.sort_unstable();
+        names.dedup();
+        // max_shear_strain and max_fibril_strain are both field and name; nothing else repeats.
+        assert_eq!(names.len(), n - 2);
+        assert_eq!(
+            by_field("fluid_pressure").unwrap().name,
+            "fluid_pressure_mpa"
+        );
+        assert!(!by_field("fluid_velocity").unwrap().judged);
+        assert!(by_field("von_mises").is_none());
+    }
 
     #[test]
     fn simple_shear_and_uniaxial_stretch() {

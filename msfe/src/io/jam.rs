@@ -23,7 +23,7 @@ use nalgebra::Vector3;
 
 use super::osim::read_osim_geometry;
 use super::xml::{self, XmlFile};
-use crate::knee::blankevoort_1991::Blankevoort1991;
+use crate::ligament::blankevoort_1991::Blankevoort1991;
 use crate::ms::kinematics::{Frame, Kinematics};
 use crate::ms::model::{BodyId, PathPoint};
 use crate::ms::path::{path_length, point_body};

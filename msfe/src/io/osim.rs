@@ -27,10 +27,7 @@ use crate::ms::model::{
     GeometryPath, Joint, JointKind, LigamentSpec, Model, MotionType, MuscleSpec, PassiveForce,
     PathPoint, PathWrap, PlacedWrapObject, TransformAxis,
 };
-use crate::ms::muscle::{
-    de_groote_2016::DeGroote2016Params, millard_2012::Millard2012Params,
-    thelen_2003::Thelen2003Params, MuscleParams,
-};
+use crate::ms::muscle::{MuscleParams, OPENSIM_CLASSES};
 use crate::ms::wrap::{Quadrant, WrapGeometry, WrapMethod, WrapObject};
 use crate::{MsfeError, Result};
 
@@ -1024,21 +1021,20 @@ impl<'f, 'a> Reader<'f, 'a> {
         let off = disabled(f, n)?;
         let kind = n.tag_name().name();
         let muscle = |props: Value| -> Result<MuscleParams> {
-            let bad = |e: serde_json::Error| f.err(n, format!("muscle '{name}': {e}"));
-            Ok(match kind {
-                "Thelen2003Muscle" => MuscleParams::Thelen2003(
-                    serde_json::from_value::<Thelen2003Params>(props).map_err(bad)?,
-                ),
-                "Millard2012EquilibriumMuscle" => MuscleParams::Millard2012(
-                    serde_json::from_value::<Millard2012Params>(props).map_err(bad)?,
-                ),
-                _ => MuscleParams::DeGroote2016(
-                    serde_json::from_value::<DeGroote2016Params>(props).map_err(bad)?,
-                ),
-            })
+            MuscleParams::from_opensim(kind, props)
+                .ok_or_else(|| {
+                    f.err(
+                        n,
+                        format!(
+                            "muscle '{name}': class {kind} is not read (kneeplan reads {})",
+                            OPENSIM_CLASSES.join(", ")
+                        ),
+                    )
+                })?
+                .map_err(|e| f.err(n, format!("muscle '{name}': {e}")))
         };
         match kind {
-            "Thelen2003Muscle" | "Millard2012EquilibriumMuscle" | "DeGrooteFregly2016Muscle" => {
+            k if OPENSIM_CLASSES.contains(&k) => {
                 let params = muscle(self.properties(n))?;
                 model.muscles.push(MuscleSpec {
                     name,
@@ -1124,13 +1120,13 @@ impl<'f, 'a> Reader<'f, 'a> {
                 });
             }
             "Blankevoort1991Ligament" => {
-                let params = crate::knee::blankevoort_1991::Blankevoort1991Params {
+                let params = crate::ligament::blankevoort_1991::Blankevoort1991Params {
                     linear_stiffness: f.f64_or(n, "linear_stiffness", 1.0)?,
                     slack_length: f.f64_or(n, "slack_length", 0.0)?,
                     transition_strain: f.f64_or(n, "transition_strain", 0.06)?,
                     damping_coefficient: f.f64_or(n, "damping_coefficient", 0.003)?,
                 };
-                crate::knee::blankevoort_1991::Blankevoort1991::check(&params, &name)
+                crate::ligament::blankevoort_1991::Blankevoort1991::check(&params, &name)
                     .map_err(|e| f.err(n, e))?;
                 model.ligaments.push(LigamentSpec {
                     name,

@@ -48,9 +48,9 @@ use atlas::TriMesh;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::blankevoort_1991::{Blankevoort1991, Blankevoort1991Params};
 use super::model::{JamContact, KneeModel};
 use crate::io::jam;
+use crate::ligament::blankevoort_1991::{Blankevoort1991, Blankevoort1991Params};
 use crate::ms::kinematics::{Frame, Kinematics};
 use crate::ms::model::{BodyId, BodyPoint, GeometryPath, LigamentSpec, Model, PathPoint};
 use crate::ms::path::{path_length, point_body};

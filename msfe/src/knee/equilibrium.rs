@@ -41,8 +41,8 @@
 use nalgebra::{DMatrix, DVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::blankevoort_1991::Blankevoort1991;
 use super::smith_2018::{ContactJacobian, Wrench};
+use crate::ligament::blankevoort_1991::Blankevoort1991;
 use crate::ms::inverse_dynamics::{BodyLoad, FrameKinematics, InverseDynamics};
 use crate::ms::kinematics::Frame;
 use crate::ms::model::{BodyId, CoordId, Model, MotionType, PassiveForce};

@@ -1,6 +1,6 @@
 //! The muscle-force-driven knee: ligaments, articular contact and secondary kinematics.
 //!
-//! * [`blankevoort_1991`]: the ligament law.
+//! * the ligament law: [`crate::ligament::blankevoort_1991`].
 //! * [`contact_mesh`]: articular contact meshes (Smith et al. 2018).
 //! * [`smith_2018`]: the elastic foundation contact of a mesh pair (Smith et al. 2018).
 //! * [`model`]: the knee of an OpenSim-JAM model: contact pairs and secondary coordinates.
@@ -9,7 +9,6 @@
 //! * [`passive`]: passive flexion (COMAK's sweep) and laxity tests.
 
 pub mod atlas_knee;
-pub mod blankevoort_1991;
 pub mod contact_mesh;
 pub mod equilibrium;
 pub mod model;

@@ -222,7 +222,7 @@ pub enum ActuatorKind {
 pub struct LigamentSpec {
     pub name: String,
     pub path: GeometryPath,
-    pub params: crate::knee::blankevoort_1991::Blankevoort1991Params,
+    pub params: crate::ligament::blankevoort_1991::Blankevoort1991Params,
     pub enabled: bool,
 }
 

@@ -31,6 +31,7 @@
 //!   dropped, as their accelerations are not free in OpenSim either.
 
 use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
 
 use super::coordinate_limit_force::CoordinateLimitForce;
 use super::inverse_dynamics::{BodyLoad, FrameKinematics, InverseDynamics};
@@ -46,7 +47,8 @@ use crate::Result;
 pub const OPENSIM_CENTRAL_PATH_PER_CRITERION: f64 = 0.4;
 
 /// Settings of the optimisation.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SoSettings {
     /// Exponent p of the activations in the objective. Default 2. Bounds [1, ∞).
     pub activation_exponent: f64,

@@ -805,7 +805,7 @@ mod tests {
         let names: Vec<_> = m.adjustments().iter().map(|a| a.parameter).collect();
         assert!(names.contains(&"ForceVelocityCurve/concentric_slope_at_vmax"));
         assert!(names.contains(&"ForceVelocityCurve/eccentric_slope_at_vmax"));
-        // f_V slope at −1 is 0.125 now (linear extrapolation beyond −1).
+        // f_V slope at −1 is 0.125 (linear extrapolation beyond −1).
         assert!((m.force_velocity().slope(-1.2) - 0.125).abs() < 1e-12);
         assert!((m.active_force_length().value(0.3) - 0.1).abs() < 1e-12);
         let bad = Millard2012Params {

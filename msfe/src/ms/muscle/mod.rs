@@ -120,13 +120,34 @@ impl MuscleParams {
     }
     /// The OpenSim class name.
     pub fn class_name(&self) -> &'static str {
-        match self {
-            MuscleParams::Thelen2003(_) => "Thelen2003Muscle",
-            MuscleParams::Millard2012(_) => "Millard2012EquilibriumMuscle",
-            MuscleParams::DeGroote2016(_) => "DeGrooteFregly2016Muscle",
-        }
+        OPENSIM_CLASSES[match self {
+            MuscleParams::Thelen2003(_) => 0,
+            MuscleParams::Millard2012(_) => 1,
+            MuscleParams::DeGroote2016(_) => 2,
+        }]
+    }
+
+    /// Parameters of the OpenSim muscle class `class` from its properties (a JSON object
+    /// keyed by XML name); `None` for a class kneeplan does not read.
+    pub fn from_opensim(
+        class: &str,
+        properties: serde_json::Value,
+    ) -> Option<std::result::Result<MuscleParams, serde_json::Error>> {
+        let i = OPENSIM_CLASSES.iter().position(|c| *c == class)?;
+        Some(match i {
+            0 => serde_json::from_value(properties).map(MuscleParams::Thelen2003),
+            1 => serde_json::from_value(properties).map(MuscleParams::Millard2012),
+            _ => serde_json::from_value(properties).map(MuscleParams::DeGroote2016),
+        })
     }
 }
+
+/// The OpenSim muscle classes kneeplan reads, one per law of [`MuscleParams`] in its order.
+pub const OPENSIM_CLASSES: [&str; 3] = [
+    "Thelen2003Muscle",
+    "Millard2012EquilibriumMuscle",
+    "DeGrooteFregly2016Muscle",
+];
 
 /// A parameter value that the prepared law uses instead of the one given, and why.
 #[derive(Clone, Debug, PartialEq)]

@@ -38,8 +38,8 @@ use std::f64::consts::PI;
 use nalgebra::{Rotation3, Vector3};
 
 use super::{
-    angle_between, closest_point_on_line, dsign, intersect_lines, normalize_or_zero, SegmentWrap,
-    WrapStatus,
+    angle_between, closest_point_on_line, intersect_lines, normalize_or_zero, side_sign,
+    SegmentWrap, WrapStatus,
 };
 
 /// OpenSim `MAX_ITERATIONS` of the tangency refinement.
@@ -94,11 +94,11 @@ pub(super) fn wrap(
     let (r2a, r2b, p22_dist) = tangent_candidates(radius, p2, &p22);
 
     let (mut r1, mut r2, far_side_wrap, long_wrap) = if let Some((ax, ws)) = constraint {
-        let on = |v: &V3| dsign(v[ax]) == ws;
+        let on = |v: &V3| side_sign(v[ax]) == ws;
         if on(p1) || on(p2) {
             if passes_through {
                 status = WrapStatus::MandatoryWrap;
-            } else if dsign(p1[ax]) != dsign(p2[ax]) && dsign(near12[ax]) != ws {
+            } else if side_sign(p1[ax]) != side_sign(p2[ax]) && side_sign(near12[ax]) != ws {
                 status = WrapStatus::Wrapped;
             } else {
                 return SegmentWrap::none(WrapStatus::NoWrap);

@@ -1,66 +1,194 @@
-//! Wrapping over an ellipsoid (OpenSim `WrapEllipsoid`).
+//! Wrapping over an ellipsoid, the method of OpenSim's `WrapEllipsoid` (after Frans van der
+//! Helm and SIMM), whose results it reproduces.
 //!
 //! Geometry, in the ellipsoid's frame: centre at the origin, semi-axes `a = (a_x, a_y, a_z)`
-//! (m) along the frame axes. OpenSim's algorithm (after Frans van der Helm and SIMM):
+//! (m) along the frame axes.
 //!
 //! 1. Everything is scaled by `3 / (a_x + a_y + a_z)` so that the ellipsoid has unit mean
 //!    semi-axis; results are scaled back at the end.
 //! 2. An end point inside (quadric value below −1e-4): [`WrapStatus::InsideRadius`]. End points
 //!    in the same direction from the centre, or a segment that does not pass through the
-//!    ellipsoid (both intersections strictly inside the segment): no wrap. Otherwise the wrap
-//!    is always mandatory.
-//! 3. A surface point `c1` marks the side to wrap over. *Midpoint*: the surface point closest
-//!    to the midpoint of the chord. *Axial*: with `k` the axis most parallel to the segment,
-//!    the surface point closest to the chord's point with coordinate `k` = 0. *Hybrid*: the
-//!    axial point when the segment is nearly parallel to an axis (direction cosine ≥ 0.9), the
-//!    "fan" point (the surface point in the mean direction of the surface normals along the
-//!    chord, sampled at 300 points) when it is far from parallel (≤ 0.7073), a blend between.
-//!    With a quadrant constraint, a `c1` on the wrong side is mirrored (and, after the fan,
-//!    pulled towards the bisecting plane and put back on the surface).
-//! 4. The wrap lies in the plane through `p1`, `p2` and `c1`. The tangent points `r1`, `r2` are
-//!    the points of the ellipse where that plane cuts the ellipsoid whose tangent lines pass
-//!    through `p1` and `p2`, on `c1`'s side of the segment.
-//! 5. The surface length is that of OpenSim's polyline: points where rays from a centre `a0`
-//!    in the plane (on the principal axis most normal to the plane) meet the surface, at equal
-//!    angle steps from `r1` to `r2`, one segment per mm of the chord `|r1 − r2|` (at most 499,
-//!    just the chord below 1 mm). With a constraint, when the path leaves a tangent point
-//!    backwards, the polyline is taken the far way round.
+//!    ellipsoid (both crossings strictly inside the segment): no wrap. Otherwise the wrap is
+//!    always mandatory.
+//! 3. A surface point, the *marker*, says which side of the chord to wrap over. *Midpoint*:
+//!    the surface point nearest the chord's middle. *Axial*: with `k` the axis most parallel to
+//!    the segment, the surface point nearest the chord's point where coordinate `k` = 0.
+//!    *Hybrid*: the axial point when the segment is nearly parallel to an axis (direction
+//!    cosine ≥ 0.9), the *fan* point (the surface point one unit from the chord's middle
+//!    along the mean direction to the surface from 300 points of the chord) when it is far
+//!    from parallel (≤ 0.7073), a blend between; the axial point is trusted less near the
+//!    chord's ends. With a quadrant constraint, a marker on the wrong side is mirrored (and a
+//!    marker from the fan pulled towards the bisecting plane and put back on the surface).
+//! 4. The wrap lies in the plane through `p1`, `p2` and the marker. The tangent points `r1`,
+//!    `r2` are the points of the ellipse where that plane cuts the ellipsoid whose tangent
+//!    lines pass through `p1` and `p2`, on the marker's side of the segment.
+//! 5. The surface length is that of a polyline: points where rays from a centre in the plane
+//!    (on the principal axis most normal to the plane) meet the surface, at equal angle steps
+//!    from `r1` to `r2`, one segment per mm of the chord `|r1 − r2|` (at most 499, just the
+//!    chord below 1 mm). With a constraint, when the path leaves a tangent point backwards,
+//!    the polyline is taken the far way round.
 //!
 //! # Departures from OpenSim
 //!
-//! * OpenSim finds the tangent points with a damped Gauss–Newton search from `c1` that stops at
-//!   a squared residual of 1e-8 (scaled units), so its tangent points carry errors of about
-//!   1e-4 of the ellipsoid size and its length is not smooth. We solve the same equations in
-//!   closed form (the plane section is an ellipse, an affine image of a circle) and take the
-//!   solution on `c1`'s side, which is the one the search converges to from `c1`.
-//! * OpenSim's closest-point Newton iterations (Eberly) stop when the residual polynomial is
-//!   below 1e-9; we take two more Newton steps after that, so that the result is exact to
-//!   rounding and smooth.
-//! * For the axial method with `c1`'s chord point outside the segment, OpenSim starts the
-//!   tangent search from the chord's end points instead of `c1`; we still pick the side of `c1`.
+//! * OpenSim finds the tangent points with a damped Gauss–Newton search from the marker that
+//!   stops at a squared residual of 1e-8 (scaled units), so its tangent points carry errors of
+//!   about 1e-4 of the ellipsoid size and its length is not smooth. Here the same equations
+//!   are solved in closed form (the plane section is an ellipse, an affine image of a circle),
+//!   taking the solution on the marker's side, the one the search converges to.
+//! * The closest-point Newton iterations (Eberly) take two more steps once the residual
+//!   polynomial is below 1e-9, so that the result is exact to rounding and smooth.
+//! * For the axial method with the axial chord point outside the segment, OpenSim starts the
+//!   tangent search from the chord's end points instead of the marker; the marker's side is
+//!   still taken here.
+//!
+//! The nearest surface points follow Eberly's method (as cited by OpenSim: Graphics Gems IV).
 
 use std::f64::consts::PI;
 
 use nalgebra::Vector3;
 
-use super::{dsign, normalize_or_zero, SegmentWrap, WrapMethod, WrapStatus, ROUNDOFF_ERROR};
+use super::{normalize_or_zero, side_sign, SegmentWrap, WrapMethod, WrapStatus, ROUND_OFF};
 
 type V3 = Vector3<f64>;
 
-/// Direction cosine below which the hybrid method uses only the fan (must exceed cos 45°).
-const MU_BLEND_MIN: f64 = 0.7073;
-/// Direction cosine above which the hybrid method uses only the axial point.
-const MU_BLEND_MAX: f64 = 0.9;
-/// Samples of the fan along the chord.
-const NUM_FAN_SAMPLES: usize = 300;
-/// Width of the blend at the ends of the chord for the hybrid method.
-const SV_BOUNDARY_BLEND: f64 = 0.3;
-/// Polyline segment length, m (unscaled).
-const DESIRED_SEG_LENGTH: f64 = 0.001;
-/// Most polyline segments.
-const MAX_SEGMENTS: usize = 499;
-/// Newton iterations of the closest-point searches, as OpenSim.
-const MAX_NEWTON: usize = 64;
+/// Direction cosine of the chord with its nearest axis at or below which the hybrid method
+/// marks the side by the fan alone (above cos 45°, so that some axis is always nearer).
+const FAN_ONLY_AT_OR_BELOW: f64 = 0.7073;
+/// Direction cosine at or above which the hybrid method marks the side by the axial point
+/// alone.
+const AXIAL_ONLY_AT_OR_ABOVE: f64 = 0.9;
+/// Points along the chord whose surface normals make the fan.
+const FAN_SAMPLES: usize = 300;
+/// Fraction of the chord at either end over which the hybrid method moves from the fan
+/// towards the blend as the axial point nears an end.
+const END_TAPER: f64 = 0.3;
+/// Length of a segment of the surface polyline, m (unscaled).
+const POLYLINE_STEP_M: f64 = 0.001;
+/// Most segments of the surface polyline.
+const POLYLINE_MAX_SEGMENTS: usize = 499;
+/// Newton iterations of the closest-point searches.
+const NEWTON_STEPS: usize = 64;
+/// An end point counts as inside the ellipsoid below this quadric value, and as on its
+/// surface within it.
+const SURFACE_TOLERANCE: f64 = 1e-4;
+
+/// The ellipsoid (x/a_x)² + (y/a_y)² + (z/a_z)² = 1 in units where its mean semi-axis is 1.
+struct Ellipsoid {
+    semi_axes: V3,
+}
+
+impl Ellipsoid {
+    /// (x/a)·(x/a) − 1: negative inside, zero on the surface.
+    fn level(&self, x: &V3) -> f64 {
+        x.component_div(&self.semi_axes).norm_squared() - 1.0
+    }
+
+    /// The parameters l of the points `from + l·direction` on the surface, larger first;
+    /// `None` when the line misses it.
+    fn line_crossings(&self, from: &V3, direction: &V3) -> Option<(f64, f64)> {
+        let d = direction.component_div(&self.semi_axes);
+        let o = from.component_div(&self.semi_axes);
+        let (qa, qb, qc) = (d.dot(&d), 2.0 * d.dot(&o), o.dot(&o) - 1.0);
+        let disc = qb * qb - 4.0 * qa * qc;
+        (disc >= 0.0).then(|| {
+            (
+                (-qb + disc.sqrt()) / (2.0 * qa),
+                (-qb - disc.sqrt()) / (2.0 * qa),
+            )
+        })
+    }
+
+    /// The surface point nearest `p` ([`closest_point`]).
+    fn nearest(&self, p: &V3, planar_axis: Option<usize>) -> V3 {
+        closest_point(&self.semi_axes, p, planar_axis)
+    }
+}
+
+/// The chord of a segment through the ellipsoid: where it enters and leaves.
+struct Chord {
+    entry: V3,
+    exit: V3,
+}
+
+impl Chord {
+    fn at(&self, t: f64) -> V3 {
+        self.entry + (self.exit - self.entry) * t
+    }
+}
+
+/// The axis most parallel to `direction` (ties to the lower axis) and the direction cosines.
+fn nearest_axis(direction: &V3) -> (usize, V3) {
+    let cosines = normalize_or_zero(direction).0.abs();
+    let axis = if cosines.y > cosines.x {
+        if cosines.z > cosines.y {
+            2
+        } else {
+            1
+        }
+    } else if cosines.z > cosines.x {
+        2
+    } else {
+        0
+    };
+    (axis, cosines)
+}
+
+/// The fan's surface point: from the chord's middle, one unit along the mean of the
+/// directions from the chord's points to their nearest surface points.
+fn fan_point(e: &Ellipsoid, chord: &Chord) -> V3 {
+    let mean: V3 = (1..FAN_SAMPLES - 1)
+        .map(|i| {
+            let x = chord.at(i as f64 / FAN_SAMPLES as f64);
+            normalize_or_zero(&(e.nearest(&x, None) - x)).0
+        })
+        .sum();
+    e.nearest(&(chord.at(0.5) + normalize_or_zero(&mean).0), None)
+}
+
+/// A surface point on the side of the chord to wrap over, and the share of the fan in it
+/// (`None` when the fan was not used).
+fn side_marker(e: &Ellipsoid, chord: &Chord, span: &V3, method: WrapMethod) -> (V3, Option<f64>) {
+    if method == WrapMethod::Midpoint {
+        return (e.nearest(&chord.at(0.5), None), None);
+    }
+    // The axial point: where the chord crosses the plane normal to its nearest axis.
+    let (axis, cosines) = nearest_axis(span);
+    let run = chord.exit - chord.entry;
+    let t_axis = -chord.entry[axis] / run[axis];
+    let axial = e.nearest(&chord.at(t_axis), Some(axis));
+    if method == WrapMethod::Axial {
+        return (axial, None);
+    }
+    // Hybrid: near an end of the chord the axial point is trusted less.
+    let mut cosine = cosines[axis];
+    if cosine > FAN_ONLY_AT_OR_BELOW {
+        let taper = if !(0.0..=1.0).contains(&t_axis) {
+            0.0
+        } else if t_axis < END_TAPER {
+            t_axis / END_TAPER
+        } else if t_axis > 1.0 - END_TAPER {
+            (1.0 - t_axis) / END_TAPER
+        } else {
+            1.0
+        };
+        if taper < 1.0 {
+            cosine = FAN_ONLY_AT_OR_BELOW + taper * (cosine - FAN_ONLY_AT_OR_BELOW);
+        }
+    }
+    if cosine >= AXIAL_ONLY_AT_OR_ABOVE {
+        return (axial, None);
+    }
+    let fan = fan_point(e, chord);
+    if cosine <= FAN_ONLY_AT_OR_BELOW {
+        return (fan, Some(1.0));
+    }
+    let axial_share =
+        (cosine - FAN_ONLY_AT_OR_BELOW) / (AXIAL_ONLY_AT_OR_ABOVE - FAN_ONLY_AT_OR_BELOW);
+    (
+        e.nearest(&(axial * axial_share + fan * (1.0 - axial_share)), None),
+        Some(1.0 - axial_share),
+    )
+}
 
 /// Wraps `p1 → p2` over the ellipsoid with semi-axes `dims` (m) centred on the origin.
 pub(super) fn wrap(
@@ -71,119 +199,59 @@ pub(super) fn wrap(
     p2_in: &V3,
     mut points: Option<&mut Vec<V3>>,
 ) -> SegmentWrap {
-    let factor = 3.0 / dims.sum();
-    let p1 = p1_in * factor;
-    let p2 = p2_in * factor;
-    let a = dims * factor;
-
-    let p1e = p1.component_div(&a).norm_squared() - 1.0;
-    let p2e = p2.component_div(&a).norm_squared() - 1.0;
-    if p1e < -0.0001 || p2e < -0.0001 {
+    let scale = 3.0 / dims.sum();
+    let (p1, p2) = (p1_in * scale, p2_in * scale);
+    let e = Ellipsoid {
+        semi_axes: dims * scale,
+    };
+    let (level1, level2) = (e.level(&p1), e.level(&p2));
+    if level1 < -SURFACE_TOLERANCE || level2 < -SURFACE_TOLERANCE {
         return SegmentWrap::none(WrapStatus::InsideRadius);
     }
-    let p1p2 = p1 - p2;
-    let ppm = normalize_or_zero(&p1).0.dot(&normalize_or_zero(&p2).0) - 1.0;
-    if ppm.abs() < 0.0001 {
+    let collinear = normalize_or_zero(&p1).0.dot(&normalize_or_zero(&p2).0) - 1.0;
+    if collinear.abs() < SURFACE_TOLERANCE {
         return SegmentWrap::none(WrapStatus::NoWrap);
     }
-    // Intersections p2 + l·(p1 − p2).
-    let f1 = p1p2.component_div(&a);
-    let f2 = p2.component_div(&a);
-    let aa = f1.dot(&f1);
-    let bb = 2.0 * f1.dot(&f2);
-    let cc = f2.dot(&f2) - 1.0;
-    let disc = bb * bb - 4.0 * aa * cc;
-    if disc < 0.0 {
+    let span = p1 - p2;
+    let Some((l_in, l_out)) = e.line_crossings(&p2, &span) else {
         return SegmentWrap::none(WrapStatus::NoWrap);
-    }
-    let l1 = (-bb + disc.sqrt()) / (2.0 * aa);
-    let l2 = (-bb - disc.sqrt()) / (2.0 * aa);
-    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
-        return SegmentWrap::none(WrapStatus::NoWrap);
-    }
-    let e1 = p2 + p1p2 * l1;
-    let e2 = p2 + p1p2 * l2;
-    let r1r2 = e2 - e1;
-
-    let mut mu = normalize_or_zero(&p1p2).0.abs();
-    let best = if mu.y > mu.x {
-        if mu.z > mu.y {
-            2
-        } else {
-            1
-        }
-    } else if mu.z > mu.x {
-        2
-    } else {
-        0
     };
-    let t_best = -e1[best] / r1r2[best];
-    let sv_best = e1 + r1r2 * t_best;
-    let c1_best = closest_point(&a, &sv_best, Some(best));
-
-    let mut fan_weight = f64::NEG_INFINITY;
-    let mut c1 = c1_best;
-    match method {
-        WrapMethod::Hybrid | WrapMethod::Axial => {
-            if method == WrapMethod::Hybrid && mu[best] > MU_BLEND_MIN {
-                let s = if !(0.0..=1.0).contains(&t_best) {
-                    0.0
-                } else if t_best < SV_BOUNDARY_BLEND {
-                    t_best / SV_BOUNDARY_BLEND
-                } else if t_best > 1.0 - SV_BOUNDARY_BLEND {
-                    (1.0 - t_best) / SV_BOUNDARY_BLEND
-                } else {
-                    1.0
-                };
-                if s < 1.0 {
-                    mu[best] = MU_BLEND_MIN + s * (mu[best] - MU_BLEND_MIN);
-                }
-            }
-            if method == WrapMethod::Hybrid && mu[best] < MU_BLEND_MAX {
-                let mid = e1 + r1r2 * 0.5;
-                let mut v_sum = V3::zeros();
-                for i in 1..NUM_FAN_SAMPLES - 1 {
-                    let sv = e1 + r1r2 * (i as f64 / NUM_FAN_SAMPLES as f64);
-                    v_sum += normalize_or_zero(&(closest_point(&a, &sv, None) - sv)).0;
-                }
-                let fan_target = mid + normalize_or_zero(&v_sum).0;
-                let fan_c1 = closest_point(&a, &fan_target, None);
-                if mu[best] <= MU_BLEND_MIN {
-                    c1 = fan_c1;
-                    fan_weight = 1.0;
-                } else {
-                    let tt = (mu[best] - MU_BLEND_MIN) / (MU_BLEND_MAX - MU_BLEND_MIN);
-                    c1 = closest_point(&a, &(c1_best * tt + fan_c1 * (1.0 - tt)), None);
-                    fan_weight = 1.0 - tt;
-                }
-            }
-        }
-        WrapMethod::Midpoint => {
-            c1 = closest_point(&a, &(e1 + r1r2 * 0.5), None);
-        }
+    if !(0.0 < l_in && l_in < 1.0 && 0.0 < l_out && l_out < 1.0) {
+        return SegmentWrap::none(WrapStatus::NoWrap);
     }
-
-    if let Some((ax, ws)) = constraint {
-        if dsign(c1[ax]) != ws {
-            c1[ax] = -c1[ax];
-            // OpenSim's test for an unset fan weight never succeeds (−∞ − (−∞) is NaN), so an
-            // unset weight stays −∞ and there is no pull towards the bisecting plane.
-            let w = fan_weight.min(1.0);
-            if w > 0.0 {
-                c1[ax] -= w * c1[ax];
-                c1 = closest_point(&a, &c1, None);
+    let chord = Chord {
+        entry: p2 + span * l_in,
+        exit: p2 + span * l_out,
+    };
+    let (mut marker, fan_share) = side_marker(&e, &chord, &span, method);
+    if let Some((axis, wanted)) = constraint {
+        if side_sign(marker[axis]) != wanted {
+            marker[axis] = -marker[axis];
+            // A marker from the fan is also pulled towards the plane the constraint bisects.
+            if let Some(w) = fan_share.filter(|w| *w > 0.0) {
+                marker[axis] -= w.min(1.0) * marker[axis];
+                marker = e.nearest(&marker, None);
             }
         }
     }
 
-    // The wrapping plane vs·x + vs4 = 0 through p1, p2 and c1.
-    let vs = normalize_or_zero(&p1p2.cross(&(p1 - c1))).0;
-    let vs4 = -vs.dot(&c1);
-    let side = |x: &V3| p1p2.cross(&(p1 - x)).dot(&vs);
-    let r1 = tangent_point(p1e, &p1, &a, &vs, vs4, &side);
-    let r2 = tangent_point(p2e, &p2, &a, &vs, vs4, &side);
+    // The wrapping plane normal·x + offset = 0 through p1, p2 and the marker.
+    let normal = normalize_or_zero(&span.cross(&(p1 - marker))).0;
+    let offset = -normal.dot(&marker);
+    let side = |x: &V3| span.cross(&(p1 - x)).dot(&normal);
+    let r1 = tangent_point(level1, &p1, &e.semi_axes, &normal, offset, &side);
+    let r2 = tangent_point(level2, &p2, &e.semi_axes, &normal, offset, &side);
 
-    let mut poly = surface_polyline(&r1, &r2, &a, &vs, vs4, factor, false, points.as_deref_mut());
+    let plane = (normal, offset);
+    let mut poly = surface_polyline(
+        &r1,
+        &r2,
+        &e.semi_axes,
+        plane,
+        scale,
+        false,
+        points.as_deref_mut(),
+    );
     if constraint.is_some() {
         if let Some((w1, w2)) = poly.inner_ends {
             let back1 = normalize_or_zero(&(p1 - r1))
@@ -194,51 +262,66 @@ pub(super) fn wrap(
                 .dot(&normalize_or_zero(&(w2 - r2)).0);
             if back1 > 0.0 || back2 > 0.0 {
                 // The path leaves a tangent point backwards: go the far way round.
-                poly =
-                    surface_polyline(&r1, &r2, &a, &vs, vs4, factor, true, points.as_deref_mut());
+                poly = surface_polyline(
+                    &r1,
+                    &r2,
+                    &e.semi_axes,
+                    plane,
+                    scale,
+                    true,
+                    points.as_deref_mut(),
+                );
             }
         }
     }
     if let Some(pts) = points {
         for p in pts.iter_mut() {
-            *p /= factor;
+            *p /= scale;
         }
     }
     SegmentWrap {
         status: WrapStatus::MandatoryWrap,
-        r1: r1 / factor,
-        r2: r2 / factor,
-        length: poly.length / factor,
+        r1: r1 / scale,
+        r2: r2 / scale,
+        length: poly.length / scale,
     }
 }
 
-/// The tangent point from `p` (scaled units) to the ellipse cut from the ellipsoid `a` by the
-/// plane `vs·x + vs4 = 0`, which contains `p`, on the side where `side > 0`. A point on the
-/// surface (|quadric| < 1e-4, OpenSim's rule) is its own tangent point.
-fn tangent_point(pe: f64, p: &V3, a: &V3, vs: &V3, vs4: f64, side: &dyn Fn(&V3) -> f64) -> V3 {
-    if pe.abs() < 0.0001 {
+/// The tangent point from `p` (scaled units, quadric `level`) to the ellipse cut from the
+/// ellipsoid `a` by the plane `normal·x + offset = 0`, which contains `p`, on the side where
+/// `side > 0`. A point on the surface is its own tangent point.
+fn tangent_point(
+    level: f64,
+    p: &V3,
+    a: &V3,
+    normal: &V3,
+    offset: f64,
+    side: &dyn Fn(&V3) -> f64,
+) -> V3 {
+    if level.abs() < SURFACE_TOLERANCE {
         return *p;
     }
-    // In q = x / a the ellipsoid is the unit sphere and the plane n·q + d = 0.
-    let nq = vs.component_mul(a);
+    // In q = x / a the ellipsoid is the unit sphere and the plane n·q + d = 0, which cuts it
+    // in a circle about `centre` of radius ρ; the tangents from p's image touch it at
+    // centre + (ρ²/|w|) ŵ ± ρ √(|w|² − ρ²)/|w| (n × ŵ), w from the centre to p in the plane.
+    let nq = normal.component_mul(a);
     let nn = nq.norm();
     let n = nq / nn;
-    let d = vs4 / nn;
+    let d = offset / nn;
     let centre = -n * d;
     let rho_sq = (1.0 - d * d).max(0.0);
-    let pq = p.component_div(a);
-    let mut w = pq - centre;
+    let mut w = p.component_div(a) - centre;
     w -= n * w.dot(&n);
     let dist_sq = w.norm_squared();
-    let wu = w / dist_sq.sqrt();
-    let along = centre + wu * (rho_sq / dist_sq.sqrt());
-    let across = n.cross(&wu) * (rho_sq * (dist_sq - rho_sq).max(0.0)).sqrt() / dist_sq.sqrt();
-    let ta = (along + across).component_mul(a);
-    let tb = (along - across).component_mul(a);
-    if side(&ta) >= side(&tb) {
-        ta
+    let w_unit = w / dist_sq.sqrt();
+    let along = centre + w_unit * (rho_sq / dist_sq.sqrt());
+    let across = n.cross(&w_unit) * (rho_sq * (dist_sq - rho_sq).max(0.0)).sqrt() / dist_sq.sqrt();
+    let plus = (along + across).component_mul(a);
+    let minus = (along - across).component_mul(a);
+    if side(&plus) >= side(&minus) {
+        plus
     } else {
-        tb
+        minus
     }
 }
 
@@ -248,61 +331,57 @@ struct Polyline {
     inner_ends: Option<(V3, V3)>,
 }
 
-/// OpenSim `CalcDistanceOnEllipsoid`: the polyline over the surface from `r1` to `r2` in the
-/// plane `vs·x + vs4 = 0` (scaled units; `factor` converts m to them). Writes the points,
-/// in scaled units, to `points` if given.
-#[allow(clippy::too_many_arguments)]
+/// The surface polyline from `r1` to `r2` in the plane `normal·x + offset = 0` (scaled
+/// units; `scale` converts m to them): the points where rays from a centre in the plane (on
+/// the principal axis the normal is most along) meet the surface, at equal angle steps, one
+/// segment per [`POLYLINE_STEP_M`] of the chord; `far_way` goes round the other side. Writes
+/// the points, in scaled units, to `points` if given.
 fn surface_polyline(
     r1: &V3,
     r2: &V3,
     a: &V3,
-    vs: &V3,
-    vs4: f64,
-    factor: f64,
-    far_side_wrap: bool,
+    (normal, offset): (V3, f64),
+    scale: f64,
+    far_way: bool,
     mut points: Option<&mut Vec<V3>>,
 ) -> Polyline {
     if let Some(pts) = points.as_deref_mut() {
         pts.clear();
         pts.push(*r1);
     }
-    let chord = (r1 - r2).norm() / factor;
-    if chord < DESIRED_SEG_LENGTH {
+    let chord_m = (r1 - r2).norm() / scale;
+    if chord_m < POLYLINE_STEP_M {
         if let Some(pts) = points {
             pts.push(*r2);
         }
         return Polyline {
-            length: chord * factor,
+            length: chord_m * scale,
             inner_ends: None,
         };
     }
-    let segments = ((chord / DESIRED_SEG_LENGTH) as usize).min(MAX_SEGMENTS);
-    let imax = vs.iamax();
-    let a0 = V3::ith(imax, -vs4 / vs[imax]);
-    let ar1 = normalize_or_zero(&(r1 - a0)).0;
-    let ar2 = normalize_or_zero(&(r2 - a0)).0;
-    let phi0 = ar1.dot(&ar2).clamp(-1.0, 1.0).acos();
-    let dphi = if far_side_wrap {
-        -(2.0 * PI - phi0) / segments as f64
+    let segments = ((chord_m / POLYLINE_STEP_M) as usize).min(POLYLINE_MAX_SEGMENTS);
+    let axis = normal.iamax();
+    let centre = V3::ith(axis, -offset / normal[axis]);
+    let u1 = normalize_or_zero(&(r1 - centre)).0;
+    let u2 = normalize_or_zero(&(r2 - centre)).0;
+    let sweep = u1.dot(&u2).clamp(-1.0, 1.0).acos();
+    let step = if far_way {
+        -(2.0 * PI - sweep) / segments as f64
     } else {
-        phi0 / segments as f64
+        sweep / segments as f64
     };
-    let vsz = normalize_or_zero(&ar1.cross(&ar2)).0;
-    let vsy = vsz.cross(&ar1);
-    let f2 = a0.component_div(a);
-    let cc = f2.dot(&f2) - 1.0;
-
+    let in_plane = normalize_or_zero(&u1.cross(&u2)).0.cross(&u1);
+    let e = Ellipsoid { semi_axes: *a };
     let mut length = 0.0;
     let mut prev = *r1;
     let mut first = None;
     for i in 1..segments {
-        let (s, c) = (i as f64 * dphi).sin_cos();
-        let r = ar1 * c + vsy * s;
-        let f1 = r.component_div(a);
-        let aa = f1.dot(&f1);
-        let bb = 2.0 * f1.dot(&f2);
-        let mu3 = (-bb + (bb * bb - 4.0 * aa * cc).sqrt()) / (2.0 * aa);
-        let q = a0 + r * mu3;
+        let (s, c) = (i as f64 * step).sin_cos();
+        let ray = u1 * c + in_plane * s;
+        let (reach, _) = e
+            .line_crossings(&centre, &ray)
+            .unwrap_or((f64::NAN, f64::NAN));
+        let q = centre + ray * reach;
         length += (q - prev).norm();
         first.get_or_insert(q);
         if let Some(pts) = points.as_deref_mut() {
@@ -320,7 +399,7 @@ fn surface_polyline(
     }
 }
 
-/// OpenSim `findClosestPoint` (after Eberly, Graphics Gems IV): the point of the ellipsoid
+/// The point of the ellipsoid (after Eberly's method, Graphics Gems IV)
 /// with semi-axes `a` closest to `p`. `special_axis` forces the planar case for that axis;
 /// `None` picks it when a coordinate is zero (to 2e-13).
 fn closest_point(a: &V3, p: &V3, special_axis: Option<usize>) -> V3 {
@@ -328,7 +407,7 @@ fn closest_point(a: &V3, p: &V3, special_axis: Option<usize>) -> V3 {
         let mut best = None;
         let mut min_sum = f64::INFINITY;
         for i in 0..3 {
-            if p[i].abs() <= ROUNDOFF_ERROR {
+            if p[i].abs() <= ROUND_OFF {
                 let sum = a.sum() - a[i];
                 if min_sum > sum {
                     best = Some(i);
@@ -380,11 +459,11 @@ fn closest_point(a: &V3, p: &V3, special_axis: Option<usize>) -> V3 {
     }
 }
 
-/// Newton iteration on `f`, OpenSim's: at most 64 steps, converged when |f| < 1e-9; then two
-/// more steps to reach rounding level.
+/// Newton iteration on `f`: at most [`NEWTON_STEPS`] steps, converged when |f| < 1e-9; then
+/// two more steps to reach rounding level.
 fn newton(t: &mut f64, f_and_fp: impl Fn(f64) -> (f64, f64)) {
     let mut extra = None;
-    for _ in 0..MAX_NEWTON {
+    for _ in 0..NEWTON_STEPS {
         let (f, fp) = f_and_fp(*t);
         if f.abs() < 1e-9 {
             let left = extra.get_or_insert(2);
@@ -401,12 +480,12 @@ fn newton(t: &mut f64, f_and_fp: impl Fn(f64) -> (f64, f64)) {
     }
 }
 
-/// OpenSim `closestPointToEllipse` (Eberly): the point of the ellipse (x/a)² + (y/b)² = 1
-/// closest to (u, v).
+/// The point of the ellipse (x/a)² + (y/b)² = 1 closest to (u, v) (Eberly's method): the
+/// root t of the distance's stationarity polynomial, by [`newton`].
 fn closest_point_on_ellipse(a: f64, b: f64, u: f64, v: f64) -> (f64, f64) {
     let (a2, b2) = (a * a, b * b);
-    let near_x = u.abs() <= ROUNDOFF_ERROR;
-    let near_y = v.abs() <= ROUNDOFF_ERROR;
+    let near_x = u.abs() <= ROUND_OFF;
+    let near_y = v.abs() <= ROUND_OFF;
     if near_x && near_y {
         return if a < b {
             (if u < 0.0 { -a } else { a }, v)
@@ -464,7 +543,7 @@ mod tests {
         for method in [WrapMethod::Hybrid, WrapMethod::Midpoint, WrapMethod::Axial] {
             let e = wrap(&V3::repeat(r), None, method, &p1, &p2, None);
             assert_eq!(e.status, WrapStatus::MandatoryWrap);
-            // For a sphere c1 lies in the plane of p1, p2 and the centre, so the wrap plane is
+            // For a sphere the marker lies in the plane of p1, p2 and the centre, so the wrap plane is
             // the sphere's great circle and the tangent points are the same.
             assert!(
                 (e.r1 - s.r1).norm() < 1e-9,

@@ -343,10 +343,10 @@ fn segment(
 }
 
 // ---------------------------------------------------------------------------------------------
-// Small geometric helpers shared by the wrap types (OpenSim's WrapMath, SimmMacros).
+// Small geometric helpers shared by the wrap types.
 
-/// OpenSim `DSIGN`: +1 for x ≥ 0, −1 otherwise (also for NaN).
-fn dsign(x: f64) -> i32 {
+/// The side of a quadrant constraint x lies on: +1 for x ≥ 0, −1 otherwise (also for NaN).
+fn side_sign(x: f64) -> i32 {
     if x >= 0.0 {
         1
     } else {
@@ -354,8 +354,8 @@ fn dsign(x: f64) -> i32 {
     }
 }
 
-/// OpenSim `ROUNDOFF_ERROR`, the tolerance of `EQUAL_WITHIN_ERROR`.
-const ROUNDOFF_ERROR: f64 = 2e-13;
+/// Below this a coordinate counts as zero (a point on an axis, a degenerate cross product).
+const ROUND_OFF: f64 = 2e-13;
 
 /// The unit vector of `v` and its norm; the zero vector when the norm is below machine epsilon.
 fn normalize_or_zero(v: &Vector3<f64>) -> (Vector3<f64>, f64) {
@@ -395,7 +395,7 @@ fn intersect_lines(
     let (v2, m2) = normalize_or_zero(&(p4 - p3));
     let c = v1.cross(&v2);
     let denom = c.norm_squared();
-    if denom <= ROUNDOFF_ERROR {
+    if denom <= ROUND_OFF {
         return None;
     }
     let d = p3 - p1;

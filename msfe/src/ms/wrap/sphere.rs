@@ -27,7 +27,7 @@ use std::f64::consts::PI;
 
 use nalgebra::{Rotation3, Unit, Vector3};
 
-use super::{closest_point_on_line, dsign, normalize_or_zero, SegmentWrap, WrapStatus};
+use super::{closest_point_on_line, normalize_or_zero, side_sign, SegmentWrap, WrapStatus};
 
 type V3 = Vector3<f64>;
 
@@ -93,15 +93,15 @@ pub(super) fn wrap(
     let mut status = WrapStatus::Wrapped;
     let mut far_side_wrap = false;
     if let Some((ax, ws)) = constraint {
-        let on1 = dsign(p1[ax]) == ws;
-        let on2 = dsign(p2[ax]) == ws;
+        let on1 = side_sign(p1[ax]) == ws;
+        let on2 = side_sign(p2[ax]) == ws;
         if on1 || on2 {
             // OpenSim's parameter here is a distance in m along p1 → p2, compared with 1.
             let mm = closest_point_on_line(&V3::zeros(), p1, &p1p2);
             let tt = -(mm - p1).dot(&p1p2);
             if mm.norm_squared() < radius * radius && tt > 0.0 && tt < 1.0 {
                 status = WrapStatus::MandatoryWrap;
-            } else if dsign(p1[ax]) != dsign(p2[ax]) && dsign(mm[ax]) != ws {
+            } else if side_sign(p1[ax]) != side_sign(p2[ax]) && side_sign(mm[ax]) != ws {
                 status = WrapStatus::Wrapped;
             } else {
                 return SegmentWrap::none(WrapStatus::NoWrap);

@@ -28,7 +28,7 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use super::{cylinder, dsign, normalize_or_zero, SegmentWrap, WrapStatus};
+use super::{cylinder, normalize_or_zero, side_sign, SegmentWrap, WrapStatus};
 
 type V3 = Vector3<f64>;
 
@@ -103,7 +103,7 @@ fn nearest_line_point(
     let nearer = if dist(&a1) < dist(&a2) { a1 } else { a2 };
     match constraint {
         None => Some(nearer),
-        Some((ax, ws)) => match (dsign(a1[ax]) == ws, dsign(a2[ax]) == ws) {
+        Some((ax, ws)) => match (side_sign(a1[ax]) == ws, side_sign(a2[ax]) == ws) {
             (true, true) => Some(nearer),
             (true, false) => Some(a1),
             (false, true) => Some(a2),
@@ -176,7 +176,7 @@ mod tests {
             None,
         );
         assert_eq!(w.status, WrapStatus::NoWrap);
-        // Constrained to −z: both searches end at z = 0, which DSIGN counts as +z, so no
+        // Constrained to −z: both searches end at z = 0, which side_sign counts as +z, so no
         // nearest point is allowed.
         let w = wrap(
             INNER,
