@@ -610,7 +610,11 @@ mod tests {
             ("mass_kg = 72.6", "mass_kg = \"heavy\"", "mass_kg"),
             ("height_m = 1.80", "height_m = 18.0", "'height_m'"),
             ("side = \"right\"", "side = \"middle\"", "side"),
-            ("schema_version = 1", "schema_version = 7", "'schema_version'"),
+            (
+                "schema_version = 1",
+                "schema_version = 7",
+                "'schema_version'",
+            ),
             ("id = \"example01\"", "id = \" \"", "'id'"),
             (
                 "tibial_plateau_width_mm = 76.0",
@@ -627,7 +631,11 @@ mod tests {
                 "region = \"tibial_middle\"",
                 "'degeneration[0].region'",
             ),
-            ("icrs_grade = 2", "icrs_grade = 6", "'degeneration[0].icrs_grade'"),
+            (
+                "icrs_grade = 2",
+                "icrs_grade = 6",
+                "'degeneration[0].icrs_grade'",
+            ),
             (
                 "exercise = \"level_walking\"",
                 "exercise = \"jogging\"",

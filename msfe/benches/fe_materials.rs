@@ -6,11 +6,11 @@
 use std::path::Path;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use msfe::fe::kuopio_parameters::{
+use msfe::fe::material::kuopio_parameters::{
     kuopio_cartilage, kuopio_meniscus, TissueParameters, KUOPIO_CARTILAGE,
 };
+use msfe::fe::material::wilson_matrix::PorousNeoHookean;
 use msfe::fe::material::{PointFrame, Solid};
-use msfe::fe::wilson_matrix::PorousNeoHookean;
 use nalgebra::Matrix3;
 
 fn bench(c: &mut Criterion) {

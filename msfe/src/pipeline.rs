@@ -706,8 +706,8 @@ fn tissue_stage(
         .par_iter()
         .map(|s| {
             let started = Instant::now();
-            let material = if crate::fe::meniscus::is_meniscus(s) {
-                crate::fe::kuopio_parameters::kuopio_meniscus()?
+            let material = if crate::fe::knee::meniscus::is_meniscus(s) {
+                crate::fe::material::kuopio_parameters::kuopio_meniscus()?
             } else {
                 material.clone()
             };
@@ -857,7 +857,7 @@ pub struct TissueRun {
 
 /// The finite element sub-models of `settings.structures` of `entry` under a joint run's
 /// `pressures`, solved side by side: cartilage of `material`, menisci of the embedded Kuopio
-/// meniscus ([`crate::fe::kuopio_parameters::kuopio_meniscus`]).
+/// meniscus ([`crate::fe::material::kuopio_parameters::kuopio_meniscus`]).
 pub fn tissue(
     entry: &Entry,
     pressures: &JointPressures,

@@ -1,7 +1,7 @@
-//! Unconfined compression of a Kuopio FRPVE cartilage block (msfe::fe::kuopio_parameters):
+//! Unconfined compression of a Kuopio FRPVE cartilage block (msfe::fe::material::kuopio_parameters):
 //! 10 % strain ramped in 1 s, the tissue's instantaneous response.
 
-use msfe::fe::kuopio_parameters::kuopio_cartilage;
+use msfe::fe::material::kuopio_parameters::kuopio_cartilage;
 use msfe::fe::mesh::Mesh;
 use msfe::fe::model::{LoadCurve, Model, PrescribedDisplacement, PrescribedPressure, SetValues};
 use msfe::fe::solver::{NewtonSettings, Solver, SolverSettings, TimeSettings};

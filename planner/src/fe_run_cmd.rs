@@ -28,7 +28,7 @@ pub struct RunArgs {
     pub joint: PathBuf,
     /// Structures to solve: cartilage (`tibial_cartilage`, `femoral_cartilage`,
     /// `patellar_cartilage`) and menisci (`medial_meniscus`, `lateral_meniscus`, on springs
-    /// to the tibia; see msfe::fe::meniscus).
+    /// to the tibia; see msfe::fe::knee::meniscus).
     #[arg(
         long,
         value_delimiter = ',',
@@ -65,7 +65,7 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         elements: args.elements,
         ..SubmodelSettings::default()
     };
-    let cartilage = msfe::fe::kuopio_parameters::kuopio_cartilage()?;
+    let cartilage = msfe::fe::material::kuopio_parameters::kuopio_cartilage()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut summaries = Vec::new();
@@ -73,9 +73,9 @@ pub fn run(args: RunArgs) -> Result<ExitCode> {
         "structure,layer,region,metric,peak_p95,peak_p95_time_s,peak_max,mean_at_peak\n",
     );
     for structure in &args.structures {
-        let meniscus = msfe::fe::meniscus::is_meniscus(structure);
+        let meniscus = msfe::fe::knee::meniscus::is_meniscus(structure);
         let material = if meniscus {
-            msfe::fe::kuopio_parameters::kuopio_meniscus()?
+            msfe::fe::material::kuopio_parameters::kuopio_meniscus()?
         } else {
             cartilage.clone()
         };

@@ -164,7 +164,7 @@ pub fn subject_models(
     entry: Entry,
     cache: Option<&Cache>,
 ) -> Result<SubjectModels> {
-    let material = msfe::fe::kuopio_parameters::kuopio_cartilage()?;
+    let material = msfe::fe::material::kuopio_parameters::kuopio_cartilage()?;
     let mut notes = Vec::new();
     if let Some(p) = &subject.model {
         notes.push(format!(

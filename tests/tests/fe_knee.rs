@@ -6,10 +6,10 @@ use atlas::dimensions::Side;
 use atlas::entry::{describe, Entry};
 use kneeplan_tests::{comak_walking, refdata};
 use msfe::fe::knee::{build, solve, JointPressures, SubmodelSettings};
+use msfe::fe::material::neo_hookean::{NeoHookean, NeoHookeanParameters};
+use msfe::fe::material::permeability::ConstantPermeability;
 use msfe::fe::material::{Biphasic, DepthProfile};
 use msfe::fe::model::{DrainageFilm, LoadCurve, SetValues};
-use msfe::fe::neo_hookean::{NeoHookean, NeoHookeanParameters};
-use msfe::fe::permeability::ConstantPermeability;
 use msfe::fe::solver::{Solver, SolverSettings, TimeSettings};
 use msfe::fe::verification::{confined_column, ConfinedLoad};
 use msfe::knee::atlas_knee::from_atlas;
@@ -72,7 +72,7 @@ fn tibial_cartilage_carries_the_contact_force_through_loading_response() {
         layers: 2,
         ..SubmodelSettings::default()
     };
-    let material = msfe::fe::kuopio_parameters::kuopio_cartilage().unwrap();
+    let material = msfe::fe::material::kuopio_parameters::kuopio_cartilage().unwrap();
     let sub = build(&entry, "tibial_cartilage", &pressures, material, &settings).unwrap();
     // The applied force at each frame: Σ p A n over the FE articular faces (reference).
     let applied: Vec<f64> = sub
@@ -170,7 +170,7 @@ fn a_pressure_file_from_another_knee_is_refused() {
     let Some(d) = refdata() else { return };
     let (entry, mut pressures, _) = joint(&d, 2);
     pressures.pairs[0].casting_triangles += 1;
-    let material = msfe::fe::kuopio_parameters::kuopio_cartilage().unwrap();
+    let material = msfe::fe::material::kuopio_parameters::kuopio_cartilage().unwrap();
     let err = build(
         &entry,
         "tibial_cartilage",

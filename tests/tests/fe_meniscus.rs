@@ -1,4 +1,4 @@
-//! The meniscus sub-model (`msfe::fe::meniscus`) on the parametric knee: a moderate uniform
+//! The meniscus sub-model (`msfe::fe::knee::meniscus`) on the parametric knee: a moderate uniform
 //! pressure on the medial meniscus's superior surface, carried by its springs, with hoop
 //! tension in its circumferential fibrils and the meniscus pushed outwards; and an entry
 //! without the meniscus's superior surface refused.
@@ -61,10 +61,10 @@ fn a_pressed_meniscus_is_held_by_its_springs_and_its_hoops() {
         newton: msfe::fe::solver::NewtonSettings::default(),
         ..SubmodelSettings::default()
     };
-    let material = msfe::fe::kuopio_parameters::kuopio_meniscus().unwrap();
+    let material = msfe::fe::material::kuopio_parameters::kuopio_meniscus().unwrap();
     let sub = build(&entry, "medial_meniscus", &pressures, material, &settings).unwrap();
     let mesh = &sub.model.mesh;
-    let arc = msfe::fe::meniscus::MeniscusArc::fit(
+    let arc = msfe::fe::knee::meniscus::MeniscusArc::fit(
         &mesh.nodes.iter().map(|x| x * 1e-3).collect::<Vec<_>>(),
         &entry.manifest.landmarks.tibial.unwrap().frame,
         "medial_meniscus",
@@ -179,7 +179,7 @@ fn an_entry_without_the_meniscus_surface_is_refused() {
     let mut entry = parametric_entry();
     let pressures = uniform(&entry, "lateral_meniscus", &[(0.0, 0.1), (0.2, 0.1)]);
     entry.meshes.remove("lateral_meniscus_superior");
-    let material = msfe::fe::kuopio_parameters::kuopio_meniscus().unwrap();
+    let material = msfe::fe::material::kuopio_parameters::kuopio_meniscus().unwrap();
     let e = build(
         &entry,
         "lateral_meniscus",

@@ -217,7 +217,13 @@ fn a_cartilage_sheet_from_atlas_carries_a_surface_load() {
                     .map(|&n| model.mesh.nodes[n] + s.u[n])
                     .collect();
                 let mut r = vec![0.0; 9];
-                msfe::fe::biphasic::traction_response(&f.kind.rule(), &x, -0.01, &mut r, None);
+                msfe::fe::element::biphasic::traction_response(
+                    &f.kind.rule(),
+                    &x,
+                    -0.01,
+                    &mut r,
+                    None,
+                );
                 load += Vector3::new(r[0] + r[3] + r[6], r[1] + r[4] + r[7], r[2] + r[5] + r[8]);
             }
             Ok(())

@@ -15,7 +15,7 @@ use std::collections::{BTreeMap, HashMap};
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::element::{ElementKind, FaceKind};
+use crate::fe::element::{ElementKind, FaceKind};
 use crate::{MsfeError, Result};
 
 /// One solid element.
@@ -29,7 +29,7 @@ pub struct Element {
     /// Normalised depth of the element (0 surface, 1 deep), used where the mesh has no nodal
     /// depths.
     pub depth: f64,
-    /// Local orthonormal frame (columns), see [`super::material::PointFrame::axes`].
+    /// Local orthonormal frame (columns), see [`crate::fe::material::PointFrame::axes`].
     pub axes: Matrix3<f64>,
 }
 

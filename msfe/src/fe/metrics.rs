@@ -17,7 +17,7 @@
 use nalgebra::{Matrix3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::material::from_voigt;
+use crate::fe::material::from_voigt;
 
 /// The quantities at one point (or averaged over an element's points).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -144,7 +144,7 @@ impl TissueMetrics {
     }
 
     /// The quantities at a Gauss point of the solution.
-    pub fn of_point(o: &super::biphasic::PointOutput) -> TissueMetrics {
+    pub fn of_point(o: &crate::fe::element::biphasic::PointOutput) -> TissueMetrics {
         Self::from_parts(&o.f, &o.solid_stress, o.fibril_strain, o.pressure, &o.flux)
     }
 

@@ -25,8 +25,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::material::Biphasic;
-use super::mesh::Mesh;
+use crate::fe::material::Biphasic;
+use crate::fe::mesh::Mesh;
 use crate::{MsfeError, Result};
 
 /// A piecewise-linear function of time, constant before its first and after its last point.
@@ -378,9 +378,9 @@ mod tests {
     }
 
     fn column() -> Model {
+        use crate::fe::material::neo_hookean::{NeoHookean, NeoHookeanParameters};
+        use crate::fe::material::permeability::ConstantPermeability;
         use crate::fe::material::DepthProfile;
-        use crate::fe::neo_hookean::{NeoHookean, NeoHookeanParameters};
-        use crate::fe::permeability::ConstantPermeability;
         use nalgebra::Vector3;
         use std::sync::Arc;
         Model {

@@ -6,7 +6,7 @@
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, SymmetricEigen, Vector3, Vector6};
 
-use super::material::{green_lagrange, VOIGT};
+use crate::fe::material::{green_lagrange, VOIGT};
 
 /// Step of the central differences (strain).
 const H: f64 = 1e-6;

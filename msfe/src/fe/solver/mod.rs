@@ -1,6 +1,6 @@
 //! Time integration of a biphasic model: backward Euler steps solved by Newton–Raphson with
 //! the consistent tangent, and automatic time stepping. The Newton matrix
-//! ([`super::linear`]) is by default the LDLᵀ of the tangent's symmetric part, which
+//! ([`crate::fe::solver::linear`]) is by default the LDLᵀ of the tangent's symmetric part, which
 //! preconditions GMRES on the tangent itself, or the exact sparse LU; either symbolic
 //! factorisation (ordering and supernodal structure) is computed once for the model and
 //! reused by every iteration of every step.
@@ -15,7 +15,7 @@
 //! Δu, Δp the increments since the last converged step (after the correction) — or, for
 //! steps in which nothing changes, when the free residual is round-off: ‖R_u‖ ≤ η m_u and
 //! ‖R_p‖ ≤ η m_p, m the root sum of squares of the sizes of the terms that cancel in it
-//! (see [`super::biphasic::element_response`]), η = 1e-12 (`residual_tol`). A step fails
+//! (see [`crate::fe::element::biphasic::element_response`]), η = 1e-12 (`residual_tol`). A step fails
 //! when an element inverts (det F ≤ 0), the factorisation or the correction is not finite,
 //! or `max_iterations` pass; it is then retried with half the step, down to `dt_min`.
 //!
@@ -47,16 +47,19 @@
 //! aggressiveness; this solver halves it. No line search and no BFGS updates (FEBio's
 //! default quasi-Newton): modified Newton stands in for them.
 
+pub mod assembly;
+pub mod linear;
+
 use std::time::Instant;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::assembly::{Assembler, DOFS_PER_NODE};
-use super::biphasic::PointOutput;
-pub use super::linear::LinearSolver;
-use super::linear::NewtonMatrix;
-use super::model::{LoadCurve, Model};
+use crate::fe::element::biphasic::PointOutput;
+use crate::fe::model::{LoadCurve, Model};
+use crate::fe::solver::assembly::{Assembler, DOFS_PER_NODE};
+pub use crate::fe::solver::linear::LinearSolver;
+use crate::fe::solver::linear::NewtonMatrix;
 use crate::{MsfeError, Result};
 
 /// Newton–Raphson settings.
@@ -794,14 +797,14 @@ mod tests {
     use std::sync::Arc;
 
     use super::*;
+    use crate::fe::material::neo_hookean::{NeoHookean, NeoHookeanParameters};
+    use crate::fe::material::permeability::StrainDependentPermeability;
     use crate::fe::material::{Biphasic, DepthProfile};
     use crate::fe::mesh::Mesh;
     use crate::fe::model::{
         CompliantPressure, ElasticFoundation, NormalTraction, PrescribedDisplacement,
         PrescribedPressure, PressureTerm, SetValues,
     };
-    use crate::fe::neo_hookean::{NeoHookean, NeoHookeanParameters};
-    use crate::fe::permeability::StrainDependentPermeability;
 
     /// Hexahedra and wedges side by side, a follower traction on the top, a drained side.
     fn mixed_model() -> Model {
@@ -980,7 +983,13 @@ mod tests {
                         .collect();
                     let mut load = vec![0.0; 3 * x.len()];
                     let tn = -0.05 * model.tractions[0].curve.value(s.time);
-                    crate::fe::biphasic::traction_response(&f.kind.rule(), &x, tn, &mut load, None);
+                    crate::fe::element::biphasic::traction_response(
+                        &f.kind.rule(),
+                        &x,
+                        tn,
+                        &mut load,
+                        None,
+                    );
                     for a in 0..x.len() {
                         total += Vector3::new(load[3 * a], load[3 * a + 1], load[3 * a + 2]);
                     }

@@ -21,7 +21,7 @@
 use nalgebra::{Matrix3, Matrix6};
 use serde::{Deserialize, Serialize};
 
-use super::material::{to_voigt, PointFrame, Solid, SolidResponse, VOIGT};
+use crate::fe::material::{to_voigt, PointFrame, Solid, SolidResponse, VOIGT};
 use crate::{MsfeError, Result};
 
 /// The parameters of the neo-Hookean solid, as FEBio names them.

@@ -55,9 +55,9 @@
 
 use nalgebra::{Matrix3, Matrix6x3, Vector3};
 
-use super::element::ShapePoint;
-use super::material::{from_voigt, Biphasic, PointFrame};
-use super::mesh::jacobian;
+use crate::fe::element::ShapePoint;
+use crate::fe::material::{from_voigt, Biphasic, PointFrame};
+use crate::fe::mesh::jacobian;
 
 /// Reference geometry of one Gauss point of an element.
 #[derive(Clone, Debug)]
@@ -303,7 +303,7 @@ pub fn element_outputs(
             let gradp = (0..n).fold(Vector3::zeros(), |g, a| g + fit * geo.grad[a] * p[a]);
             let (k, _) = material.permeability.evaluate(j, &frames[q]);
             let fibril_strain =
-                super::metrics::fibril_strain(&f, &material.solid.fibres(&frames[q]));
+                crate::fe::metrics::fibril_strain(&f, &material.solid.fibres(&frames[q]));
             PointOutput {
                 x: xq,
                 stress: solid_stress - Matrix3::identity() * pq,
@@ -368,9 +368,9 @@ mod tests {
 
     use super::*;
     use crate::fe::element::{ElementKind, FaceKind};
+    use crate::fe::material::neo_hookean::{NeoHookean, NeoHookeanParameters};
+    use crate::fe::material::permeability::StrainDependentPermeability;
     use crate::fe::material::DepthProfile;
-    use crate::fe::neo_hookean::{NeoHookean, NeoHookeanParameters};
-    use crate::fe::permeability::StrainDependentPermeability;
 
     fn geometry(kind: ElementKind, x: &[Vector3<f64>]) -> (Vec<ShapePoint>, Vec<PointGeometry>) {
         let rule = kind.rule();

@@ -31,7 +31,7 @@
 //!   tension to reach them through the soft matrix in shear, and the horns tear away.
 //!
 //! Load. The knee stage's femoral pressure on the superior surface is applied as a compliant
-//! pressure ([`super::model::CompliantPressure`]): the femur presses through its cartilage,
+//! pressure ([`crate::fe::model::CompliantPressure`]): the femur presses through its cartilage,
 //! a layer of stiffness k per unit area ([`MeniscusSupport::indenter_stiffness`]), so the
 //! pressure on a point falls by k times the distance it gives way, p_eff = max(0, p + k u·N),
 //! and is gone once it has given way by p/k. Where the knee stage has no contact, the femur
@@ -48,7 +48,7 @@
 //! walking pressures pass in the first tenth of stance.
 //!
 //! The superior surface is sealed and drained as the cartilage's articular surface
-//! ([`super::knee`]); the inner and outer side faces drain freely (synovial fluid) through the
+//! ([`crate::fe::knee`]); the inner and outer side faces drain freely (synovial fluid) through the
 //! same film conductance; the base is impermeable (sealed on the cartilage).
 //!
 //! # Limits
@@ -65,14 +65,14 @@ use atlas::volume::{ThicknessSource, VolumeSettings};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::element::FaceKind;
-use super::knee::{
+use crate::fe::element::FaceKind;
+use crate::fe::knee::{
     articular_pressures, drainage_films, element_regions, hat, model_times, JointPressures,
     Submodel, SubmodelSettings,
 };
-use super::material::Biphasic;
-use super::mesh::{frame_from, Face, Mesh};
-use super::model::{
+use crate::fe::material::Biphasic;
+use crate::fe::mesh::{frame_from, Face, Mesh};
+use crate::fe::model::{
     CompliantPressure, DrainageFilm, ElasticFoundation, LoadCurve, Model, PressureTerm, SetValues,
 };
 use crate::{MsfeError, Result};

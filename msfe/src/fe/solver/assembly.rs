@@ -8,13 +8,13 @@ use faer::sparse::SymbolicSparseColMat;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use super::biphasic::{
+use crate::fe::element::biphasic::{
     element_outputs, element_response, reference_geometry, traction_response, ElementState,
     Inverted, PointGeometry, PointOutput,
 };
-use super::element::{ElementKind, FaceKind, ShapePoint};
-use super::material::PointFrame;
-use super::model::Model;
+use crate::fe::element::{ElementKind, FaceKind, ShapePoint};
+use crate::fe::material::PointFrame;
+use crate::fe::model::Model;
 use crate::{MsfeError, Result};
 
 /// Unknowns per node: u_x, u_y, u_z, p.

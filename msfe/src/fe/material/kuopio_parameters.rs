@@ -25,19 +25,21 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::fibril_reinforced::{FibrilNetwork, FibrilNetworkParameters, FibrilReinforced};
-use super::material::{Biphasic, DepthProfile, Solid};
-use super::permeability::StrainDependentPermeability;
-use super::wilson_fibril::{
+use crate::fe::material::fibril_reinforced::{
+    FibrilNetwork, FibrilNetworkParameters, FibrilReinforced,
+};
+use crate::fe::material::permeability::StrainDependentPermeability;
+use crate::fe::material::wilson_fibril::{
     ElasticFibril, ElasticFibrilParameters, ViscoelasticFibril, ViscoelasticFibrilParameters,
 };
-use super::wilson_matrix::{PorousNeoHookean, PorousNeoHookeanParameters};
+use crate::fe::material::wilson_matrix::{PorousNeoHookean, PorousNeoHookeanParameters};
+use crate::fe::material::{Biphasic, DepthProfile, Solid};
 use crate::{MsfeError, Result};
 
 /// The embedded cartilage file.
-pub const KUOPIO_CARTILAGE: &str = include_str!("../../data/fe/kuopio_cartilage.toml");
+pub const KUOPIO_CARTILAGE: &str = include_str!("../../../data/fe/kuopio_cartilage.toml");
 /// The embedded meniscus file.
-pub const KUOPIO_MENISCUS: &str = include_str!("../../data/fe/kuopio_meniscus.toml");
+pub const KUOPIO_MENISCUS: &str = include_str!("../../../data/fe/kuopio_meniscus.toml");
 
 /// Elastic or viscoelastic fibrils.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,7 +63,7 @@ pub struct FibrilSection {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eta: Option<f64>,
     /// Toe strain ε_t [-] in [0, 0.1); FRPE only, default 0 (see
-    /// [`super::wilson_fibril::ElasticFibrilParameters::toe_strain`]).
+    /// [`crate::fe::material::wilson_fibril::ElasticFibrilParameters::toe_strain`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub toe_strain: Option<f64>,
 }

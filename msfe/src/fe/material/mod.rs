@@ -10,6 +10,13 @@
 //!
 //! Units: mm, s, N, MPa (N/mm²).
 
+pub mod fibril_reinforced;
+pub mod kuopio_parameters;
+pub mod neo_hookean;
+pub mod permeability;
+pub mod wilson_fibril;
+pub mod wilson_matrix;
+
 use std::sync::Arc;
 
 use nalgebra::{Matrix3, Matrix6, Vector6};

@@ -29,7 +29,7 @@
 //! ```
 //!
 //! The roots are bracketed on a grid of 0.05 and bisected to machine precision; J₀, J₁ from
-//! [`super::bessel`] (absolute error ≤ 5e-8).
+//! [`crate::fe::verification::bessel`] (absolute error ≤ 5e-8).
 //!
 //! Armstrong CG, Lai WM, Mow VC. An analysis of the unconfined compression of articular
 //! cartilage. *J Biomech Eng* 106:165–173, 1984.
@@ -41,7 +41,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::bessel::{j0, j1};
+use crate::fe::verification::bessel::{j0, j1};
 
 /// A linear biphasic disk.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -8,7 +8,7 @@
 //!   pivoting).
 //! - **LDLᵀ of its symmetric part** S = ½(K + Kᵀ) (faer: AMD ordering, supernodal, no
 //!   pivoting), used as the preconditioner of GMRES on K. With the residual signs of
-//!   [`super::biphasic`] the u–p tangent is
+//!   [`crate::fe::element::biphasic`] the u–p tangent is
 //!
 //!   ```text
 //!   K = [ K_uu        −Bᵀ   ]    K_uu: solid stiffness (+ geometric), SPD while the solid is stable
@@ -31,7 +31,7 @@
 //!   (febio-peer block: 0.63 s against 2.2 s, 17.6 M entries in L), so a solve that needs
 //!   a few extra triangular solves still wins.
 //!
-//! [`super::solver`] retries a step that fails with the LDLᵀ once with the LU, at the same
+//! [`crate::fe::solver`] retries a step that fails with the LDLᵀ once with the LU, at the same
 //! step size, before it cuts the step.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};

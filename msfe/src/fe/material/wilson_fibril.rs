@@ -38,7 +38,7 @@
 //! are not yet verified against those tables, see `msfe/data/fe/kuopio_cartilage.toml`): E₀
 //! [MPa] ≥ 0 (0.92), E_ε [MPa] ≥ 0 (150), η [MPa·s] > 0 (1062), with E₀ + E_ε > 0. They are
 //! the moduli of one fibril of relative density 1; the network scales each fibril's P by its
-//! density ([`super::fibril_reinforced`]).
+//! density ([`crate::fe::material::fibril_reinforced`]).
 //!
 //! Tension only, continuously: the Maxwell arm is driven by the tensile strain
 //! ε⁺ = max(ε, 0), so the dashpot of a slack fibril recovers towards ε_v = 0 (ε_v ≥ 0

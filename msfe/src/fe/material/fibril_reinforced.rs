@@ -1,6 +1,6 @@
 //! The Kuopio fibril-reinforced solids of cartilage (FRPVE) and menisci (FRPE): a porous
-//! neo-Hookean matrix ([`super::wilson_matrix`]) reinforced by a network of discrete collagen
-//! fibrils ([`super::wilson_fibril`]),
+//! neo-Hookean matrix ([`crate::fe::material::wilson_matrix`]) reinforced by a network of discrete collagen
+//! fibrils ([`crate::fe::material::wilson_fibril`]),
 //!
 //! ```text
 //! σ_tot = σ_m + σ_f − p I,    σ_f = Σ_i ρ_i (λ_i/J) P_i a_i⊗a_i,
@@ -57,9 +57,9 @@
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::material::{to_voigt, PointFrame, Solid, SolidResponse};
-use super::wilson_fibril::{ElasticFibril, FibrilLaw, ViscoelasticFibril};
-use super::wilson_matrix::{nan_response, PorousNeoHookean};
+use crate::fe::material::wilson_fibril::{ElasticFibril, FibrilLaw, ViscoelasticFibril};
+use crate::fe::material::wilson_matrix::{nan_response, PorousNeoHookean};
+use crate::fe::material::{to_voigt, PointFrame, Solid, SolidResponse};
 use crate::{MsfeError, Result};
 
 /// How the primary fibrils run.
@@ -337,12 +337,14 @@ impl<L: FibrilLaw> Solid for FibrilReinforced<L> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fe::material::wilson_fibril::{
+        ElasticFibrilParameters, ViscoelasticFibrilParameters,
+    };
+    use crate::fe::material::wilson_matrix::PorousNeoHookeanParameters;
     use crate::fe::testing::{
         assert_close_mat, assert_close_vec, deformations, fd_stress_from_energy, fd_tangent,
         rotation,
     };
-    use crate::fe::wilson_fibril::{ElasticFibrilParameters, ViscoelasticFibrilParameters};
-    use crate::fe::wilson_matrix::PorousNeoHookeanParameters;
 
     fn matrix() -> PorousNeoHookean {
         PorousNeoHookean::new(PorousNeoHookeanParameters {

@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::material::{Permeability, PointFrame};
+use crate::fe::material::{Permeability, PointFrame};
 use crate::{MsfeError, Result};
 
 /// k = k₀.

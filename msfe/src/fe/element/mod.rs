@@ -19,6 +19,8 @@
 //! wedges); Dunavant DA. High degree efficient symmetrical Gaussian quadrature rules for the
 //! triangle. *Int J Numer Meth Eng* 21:1129–1148, 1985 (the degree-2 rule).
 
+pub mod biphasic;
+
 use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 

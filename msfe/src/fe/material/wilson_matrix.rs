@@ -15,7 +15,7 @@
 //! W(C) = (G_m/2)(I₁ − 3 J^{2/3}) + U(J),   U(J) = (G_m/6)(ln J)² (2J + φ₀ˢ)/(J − φ₀ˢ),
 //! ```
 //!
-//! so that, in the total Lagrangian form of [`super::material`],
+//! so that, in the total Lagrangian form of [`crate::fe::material`],
 //!
 //! ```text
 //! S = G_m I + β C⁻¹,                 β  = J U′ − G_m J^{2/3}
@@ -50,7 +50,7 @@
 use nalgebra::{Matrix3, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
-use super::material::{to_voigt, PointFrame, Solid, SolidResponse, VOIGT};
+use crate::fe::material::{to_voigt, PointFrame, Solid, SolidResponse, VOIGT};
 use crate::{MsfeError, Result};
 
 /// E_m and ν_m of the non-fibrillar matrix.

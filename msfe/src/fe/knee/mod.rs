@@ -21,10 +21,12 @@
 //!   pressure distribution is not the one the FE tissue would take.
 //! * Each cartilage is solved on its own; tibiofemoral sliding enters only through the moving
 //!   pressure map, and there is no friction (no shear traction).
-//! * The menisci ([`super::meniscus`]) are solved on their own as well, on springs to the
+//! * The menisci ([`crate::fe::knee::meniscus`]) are solved on their own as well, on springs to the
 //!   tibia, under a compliant femoral pressure that gives way as they do; what they carry,
 //!   and what they shed, is not passed on to the tibial cartilage's sub-model, whose load is
 //!   the tibiofemoral pair's alone.
+
+pub mod meniscus;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -36,14 +38,16 @@ use atlas::TriMesh;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use super::material::Biphasic;
-use super::meniscus::MeniscusSupport;
-use super::mesh::Mesh;
-use super::metrics::TissueMetrics;
-use super::model::{
+use crate::fe::knee::meniscus::MeniscusSupport;
+use crate::fe::material::Biphasic;
+use crate::fe::mesh::Mesh;
+use crate::fe::metrics::TissueMetrics;
+use crate::fe::model::{
     DrainageFilm, LoadCurve, Model, NormalTraction, PrescribedDisplacement, SetValues,
 };
-use super::solver::{NewtonSettings, RunSummary, Solver, SolverSettings, StepResult, TimeSettings};
+use crate::fe::solver::{
+    NewtonSettings, RunSummary, Solver, SolverSettings, StepResult, TimeSettings,
+};
 use crate::regions::RegionalResults;
 use crate::{MsfeError, Result};
 
@@ -335,7 +339,7 @@ pub(super) fn hat(times: &[f64], k: usize) -> Result<LoadCurve> {
 }
 
 /// Builds the sub-model of `structure` (`tibial_cartilage`, `femoral_cartilage`, …, or a
-/// meniscus, `medial_meniscus` or `lateral_meniscus`: [`super::meniscus`]) of `entry`,
+/// meniscus, `medial_meniscus` or `lateral_meniscus`: [`crate::fe::knee::meniscus`]) of `entry`,
 /// loaded by `pressures` (the knee stage's, on this entry), of material `material`.
 pub fn build(
     entry: &Entry,
@@ -344,8 +348,8 @@ pub fn build(
     material: Biphasic,
     settings: &SubmodelSettings,
 ) -> Result<Submodel> {
-    if super::meniscus::is_meniscus(structure) {
-        return super::meniscus::build(entry, structure, pressures, material, settings);
+    if crate::fe::knee::meniscus::is_meniscus(structure) {
+        return crate::fe::knee::meniscus::build(entry, structure, pressures, material, settings);
     }
     let atlas_err = |e: atlas::AtlasError| MsfeError::Invalid(e.to_string());
     let surface = entry.mesh(structure).map_err(atlas_err)?;

@@ -30,25 +30,30 @@
 //! scales with it) meshed by 10 rings crowded towards the drained rim: 1 %. Patch tests are
 //! exact up to round-off and the Newton tolerance.
 
+pub mod armstrong_1984;
+pub mod bessel;
+pub mod mow_1980;
+pub mod terzaghi_1923;
+
 use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::armstrong_1984::UnconfinedDisk;
-use super::material::{from_voigt, Biphasic, DepthProfile, PointFrame};
-use super::mesh::Mesh;
-use super::model::{
+use crate::fe::material::neo_hookean::{NeoHookean, NeoHookeanParameters};
+use crate::fe::material::permeability::ConstantPermeability;
+use crate::fe::material::{from_voigt, Biphasic, DepthProfile, PointFrame};
+use crate::fe::mesh::Mesh;
+use crate::fe::model::{
     LoadCurve, Model, NormalTraction, PrescribedDisplacement, PrescribedPressure, SetValues,
 };
-use super::mow_1980::ConfinedLayer;
-use super::neo_hookean::{NeoHookean, NeoHookeanParameters};
-use super::permeability::ConstantPermeability;
-use super::solver::{
+use crate::fe::solver::{
     LinearSolver, NewtonSettings, Reform, RunSummary, Solver, SolverSettings, TimeSettings,
 };
-use super::terzaghi_1923::ConsolidatingLayer;
+use crate::fe::verification::armstrong_1984::UnconfinedDisk;
+use crate::fe::verification::mow_1980::ConfinedLayer;
+use crate::fe::verification::terzaghi_1923::ConsolidatingLayer;
 use crate::Result;
 
 /// FEBio 4.11 reaction forces (febio-peer/RESULTS.md) [N].
@@ -172,7 +177,7 @@ fn history(
     model: &Model,
     settings: SolverSettings,
     progress: Progress<'_>,
-    mut probe: impl FnMut(&super::solver::StepResult<'_>) -> f64,
+    mut probe: impl FnMut(&crate::fe::solver::StepResult<'_>) -> f64,
 ) -> Result<(Vec<(f64, f64)>, RunSummary)> {
     let t_end = settings.time.t_end;
     let mut solver = Solver::new(model, settings)?;
