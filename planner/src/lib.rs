@@ -17,6 +17,7 @@ pub mod routine;
 pub mod run_file;
 pub mod safe_dose;
 pub mod slurm;
+pub mod studies;
 pub mod subject_models;
 pub mod surrogate;
 pub mod synth;

@@ -664,9 +664,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
 }
 
 fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
-    use atlas::dimensions::Side;
-    use atlas::entry::{read_index, select, write_entry, write_index, AtlasIndex, SCHEMA_VERSION};
-    use rayon::prelude::*;
+    use atlas::entry::{read_index, select};
     match verb {
         AtlasVerb::Build {
             from,
@@ -674,104 +672,16 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
             out,
             json,
         } => {
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut index = AtlasIndex {
-                schema_version: SCHEMA_VERSION,
-                entries: Vec::new(),
+            let jam = msfe::io::jam::JamImporter {
+                geometry: &geometry,
             };
-            for src in &from {
-                if atlas::import::clouthier_2019::recognise(src) {
-                    let knees = atlas::import::clouthier_2019::knees(src)?;
-                    let template = atlas::import::clouthier_2019::AttachmentTemplate::read(src)?;
-                    let source = format!("Clouthier 2019 shape model ({})", src.display());
-                    let entries: Vec<_> = knees
-                        .par_iter()
-                        .map(|(id, meshes)| {
-                            let a = template.attachments(meshes)?;
-                            write_entry(&out, id, Side::Right, &source, meshes, &a)
-                        })
-                        .collect::<atlas::Result<Vec<_>>>()?;
-                    index.entries.extend(entries);
-                } else if let Some(model) = msfe::io::jam::find_model(src) {
-                    let knee = msfe::io::jam::knee(&model, &geometry, Side::Right)?;
-                    let id = format!(
-                        "jam_{}",
-                        model
-                            .file_stem()
-                            .map(|s| s.to_string_lossy().to_string())
-                            .unwrap_or_default()
-                    );
-                    index.entries.push(write_entry(
-                        &out,
-                        &id,
-                        Side::Right,
-                        &format!("OpenSim-JAM model ({})", model.display()),
-                        &knee.meshes,
-                        &knee.attachments,
-                    )?);
-                } else if atlas::import::pymskt_thickness::recognise(src) {
-                    let (meshes, notes) =
-                        atlas::import::pymskt_thickness::structures(src, Side::Right)?;
-                    for l in &notes.lines {
-                        eprintln!("{}: {l}", src.display());
-                    }
-                    let name = src
-                        .file_name()
-                        .map(|s| s.to_string_lossy().to_string())
-                        .unwrap_or_default();
-                    let id = format!("pymskt_{}", name.split('_').next().unwrap_or(&name));
-                    index.entries.push(write_entry(
-                        &out,
-                        &id,
-                        Side::Right,
-                        &format!(
-                            "bone surfaces with cartilage thickness maps ({})",
-                            src.display()
-                        ),
-                        &meshes,
-                        &atlas::attachments::Attachments::default(),
-                    )?);
-                } else if let Some(nrrd) = atlas::import::label_map::find(src) {
-                    let meshes = atlas::import::label_map::structures(&nrrd, Side::Right)?;
-                    let id = format!(
-                        "labelmap_{}",
-                        src.file_name()
-                            .map(|s| s.to_string_lossy().to_string())
-                            .unwrap_or_default()
-                    );
-                    index.entries.push(write_entry(
-                        &out,
-                        &id,
-                        Side::Right,
-                        &format!("segmented label map ({})", nrrd.display()),
-                        &meshes,
-                        &atlas::attachments::Attachments::default(),
-                    )?);
-                } else {
-                    bail!(
-                        "{}: not a knee source kneeplan can import yet (recognised: OpenSim-JAM model folders, Clouthier 2019 shape-model sets, bone surfaces with cartilage thickness maps, segmented NRRD label maps)",
-                        src.display()
-                    );
-                }
+            let mut importers = atlas::import::builtin();
+            importers.insert(1, &jam);
+            let built = atlas::import::build(&from, &out, &importers)?;
+            for n in &built.notes {
+                eprintln!("{n}");
             }
-            // The embedded parametric knee is always part of an atlas.
-            let g = atlas::parametric::generate(
-                &atlas::parametric::ParametricKnee::embedded()?,
-                Side::Right,
-            )?;
-            index
-                .entries
-                .retain(|e| e.id != atlas::parametric::ENTRY_ID);
-            index.entries.push(write_entry(
-                &out,
-                atlas::parametric::ENTRY_ID,
-                Side::Right,
-                atlas::parametric::ENTRY_SOURCE,
-                &g.meshes,
-                &g.attachments,
-            )?);
-            index.entries.sort_by(|a, b| a.id.cmp(&b.id));
-            let p = write_index(&out, &index)?;
+            let (index, p) = (built.index, built.index_path);
             if json {
                 say!(
                     "{}",

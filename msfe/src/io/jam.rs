@@ -471,3 +471,38 @@ fn point_location(p: &PathPoint) -> Vector3<f64> {
         PathPoint::Moving { fixed, .. } => *fixed,
     }
 }
+
+/// OpenSim-JAM model folders as an atlas source ([`atlas::import::Importer`]): the model's
+/// knee ([`knee`]), its meshes found beside it or in `geometry`.
+pub struct JamImporter<'a> {
+    pub geometry: &'a [PathBuf],
+}
+
+impl atlas::import::Importer for JamImporter<'_> {
+    fn kind(&self) -> &'static str {
+        "OpenSim-JAM model folders"
+    }
+    fn import(&self, src: &Path) -> Option<atlas::Result<atlas::import::Imported>> {
+        let model = find_model(src)?;
+        let stem = model
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
+        Some(
+            knee(&model, self.geometry, Side::Right)
+                .map(|k| atlas::import::Imported {
+                    knees: vec![atlas::import::ImportedKnee {
+                        id: format!("jam_{stem}"),
+                        source: format!("OpenSim-JAM model ({})", model.display()),
+                        meshes: k.meshes,
+                        attachments: k.attachments,
+                    }],
+                    notes: Vec::new(),
+                })
+                .map_err(|e| atlas::AtlasError::Format {
+                    path: model.clone(),
+                    message: format!("as an OpenSim-JAM model: {e}"),
+                }),
+        )
+    }
+}
