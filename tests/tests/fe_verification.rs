@@ -13,16 +13,47 @@ use msfe::fe::verification::{
 };
 use nalgebra::Vector3;
 
+/// Steps and Newton iterations of each problem as measured when they were pinned: a run
+/// that takes more steps, more than 5 % more iterations (room for round-off to move a
+/// convergence test by an iteration here and there) or any step cut is slower than it was,
+/// and fails so that the slowdown shows. Fewer is welcome: lower the pin.
+const PINNED: [(&str, usize, usize); 12] = [
+    ("patch-hex8-drained", 2, 4),
+    ("patch-wedge6-drained", 2, 4),
+    ("patch-hex8-undrained", 2, 4),
+    ("patch-wedge6-undrained", 2, 4),
+    ("confined-compression-relaxation", 1048, 4238),
+    ("confined-compression-creep", 2000, 4597),
+    ("terzaghi-consolidation", 761, 2720),
+    ("unconfined-compression-armstrong", 292, 1151),
+    ("confined-compression-small-strain-febio", 1000, 2757),
+    ("confined-compression-finite-strain-febio", 1000, 6652),
+    ("confined-compression-finite-strain-equilibrium", 1000, 6652),
+    ("unconfined-block-febio", 44, 141),
+];
+
 fn check(name: &str) {
     let o = run_problem(name, &mut |_| {}).unwrap();
+    let s = &o.summary;
     eprintln!(
-        "{name}: error {:.3e} (bound {:.1e}) in {:.2} s, {} steps; {}",
-        o.result.error, o.result.bound, o.wall_s, o.summary.steps, o.detail
+        "{name}: error {:.3e} (bound {:.1e}) in {:.2} s, {} steps, {} iterations, {} cuts; {}",
+        o.result.error, o.result.bound, o.wall_s, s.steps, s.iterations, s.step_cuts, o.detail
     );
     assert!(
         o.result.passed,
         "{name}: error {:e} above its bound {:e}",
         o.result.error, o.result.bound
+    );
+    let (_, steps, iterations) = PINNED
+        .iter()
+        .find(|p| p.0 == name)
+        .unwrap_or_else(|| panic!("{name}: no pinned cost"));
+    assert!(
+        s.steps <= *steps && s.iterations * 100 <= iterations * 105 && s.step_cuts == 0,
+        "{name}: {} steps, {} iterations, {} cuts against the pinned {steps} and {iterations}",
+        s.steps,
+        s.iterations,
+        s.step_cuts
     );
 }
 
@@ -94,6 +125,10 @@ fn every_problem_is_listed_once() {
     sorted.dedup();
     assert_eq!(sorted.len(), all.len());
     assert!(run_problem("no-such-problem", &mut |_| {}).is_err());
+    // Every problem has its pinned cost.
+    let mut pinned: Vec<&str> = PINNED.iter().map(|p| p.0).collect();
+    pinned.sort_unstable();
+    assert_eq!(pinned, sorted);
 }
 
 #[test]
