@@ -1035,3 +1035,77 @@ pub fn run_tables(trial: &PreparedTrial, run: &MuscleRun) -> Vec<(String, Table)
         ),
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tracking_of_a_perfect_and_an_offset_model() {
+        let reference = [0.0, 10.0, -20.0, 5.0];
+        let t = tracking(&reference, &reference);
+        assert!((t.r2 - 1.0).abs() < 1e-15 && t.rmse.abs() < 1e-15);
+        assert!((t.peak - 20.0).abs() < 1e-15);
+        // An offset of 2 N·m: RMSE 2, R² = 1 − n·4 / Σ(r − r̄)².
+        let offset: Vec<f64> = reference.iter().map(|r| r + 2.0).collect();
+        let t = tracking(&offset, &reference);
+        let mean = reference.iter().sum::<f64>() / 4.0;
+        let ss: f64 = reference.iter().map(|r| (r - mean).powi(2)).sum();
+        assert!((t.rmse - 2.0).abs() < 1e-12);
+        assert!((t.r2 - (1.0 - 16.0 / ss)).abs() < 1e-12);
+        // A flat reference has no variance to explain: R² is 0, not NaN.
+        assert_eq!(tracking(&[1.0, 1.0], &[0.0, 0.0]).r2, 0.0);
+    }
+
+    // Two muscles of unit moment on one degree of freedom, demand b. The interior-point
+    // solver stops at a gap of 1e-8: activations agree to 1e-6.
+    const W: HybridWeights = HybridWeights {
+        alpha: 1.0,
+        beta: 0.001,
+        gamma: 0.05,
+    };
+
+    #[test]
+    fn without_emg_the_demand_is_shared_equally() {
+        let a = hybrid_qp(&[1.0, 1.0], &[0.6], 1, 2, &[None, None], W).unwrap();
+        // ∂/∂a_i: 2α(a₁ + a₂ − b) + 2β a_i = 0, so a₁ = a₂ = αb / (2α + β).
+        let expected = W.alpha * 0.6 / (2.0 * W.alpha + W.beta);
+        assert!(
+            (a[0] - expected).abs() < 1e-6 && (a[1] - expected).abs() < 1e-6,
+            "{a:?}"
+        );
+    }
+
+    #[test]
+    fn a_muscle_with_emg_is_drawn_towards_it() {
+        let target = 0.5;
+        let a = hybrid_qp(&[1.0, 1.0], &[0.6], 1, 2, &[Some(target), None], W).unwrap();
+        // The stationarity conditions, linear in (a₁, a₂):
+        // (α + β + γ) a₁ + α a₂ = αb + γâ,  α a₁ + (α + β) a₂ = αb.
+        let (m11, m12, m22) = (W.alpha + W.beta + W.gamma, W.alpha, W.alpha + W.beta);
+        let (r1, r2) = (W.alpha * 0.6 + W.gamma * target, W.alpha * 0.6);
+        let det = m11 * m22 - m12 * m12;
+        let a1 = (r1 * m22 - m12 * r2) / det;
+        let a2 = (m11 * r2 - m12 * r1) / det;
+        assert!(
+            (a[0] - a1).abs() < 1e-6 && (a[1] - a2).abs() < 1e-6,
+            "{a:?}"
+        );
+        assert!(a[0] > a[1], "the tracked muscle carries more: {a:?}");
+    }
+
+    #[test]
+    fn activations_stay_within_zero_and_one() {
+        // A demand of 5 cannot be met: both muscles saturate; a negative one: both rest.
+        let a = hybrid_qp(&[1.0, 1.0], &[5.0], 1, 2, &[None, None], W).unwrap();
+        assert!(a.iter().all(|x| (x - 1.0).abs() < 1e-6), "{a:?}");
+        let a = hybrid_qp(&[1.0, 1.0], &[-1.0], 1, 2, &[None, None], W).unwrap();
+        assert!(a.iter().all(|x| x.abs() < 1e-6), "{a:?}");
+    }
+
+    #[test]
+    fn the_scored_part_leaves_out_the_preroll() {
+        assert_eq!(score(&[1, 2, 3, 4], 2), vec![3, 4]);
+        assert_eq!(score(&[1, 2], 0), vec![1, 2]);
+    }
+}
