@@ -107,10 +107,8 @@ fn confined_compression_finite_strain_equilibrium() {
     check("confined-compression-finite-strain-equilibrium");
 }
 
-/// 18k equations: about a minute on two cores; the README's test command (and so CI) runs
-/// it by name with `--ignored` (as does `kneeplan fe verify`).
+/// 18k equations: 10–25 s on two cores in the `ci` profile.
 #[test]
-#[ignore = "18k equations: run by name in the README's test command"]
 fn unconfined_block_febio() {
     check("unconfined-block-febio");
 }
