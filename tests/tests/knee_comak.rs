@@ -234,10 +234,9 @@ fn semi_analytic_jacobian_matches_central_differences() {
 }
 
 /// What loads the knee_rot residual at COMAK's solution (with zero secondary speeds, and the
-/// dampers at COMAK's speeds beside it): each source's RMS over the trial, largest first.
-/// Run with `--ignored --nocapture`.
+/// dampers at COMAK's speeds beside it): each source's RMS over the trial, largest first
+/// (`--nocapture` prints them). The sources must add up to the residual at every frame.
 #[test]
-#[ignore]
 fn knee_rot_residual_by_source() {
     let Some(d) = refdata() else { return };
     let c = case(&d);
@@ -260,7 +259,16 @@ fn knee_rot_residual_by_source() {
         let mut inp = at_comak(&c, &map, k, k);
         let r = eq.residual(&inp.q, &inp, &contact).unwrap();
         add("residual, zero speeds", r[rot]);
-        for (name, f) in eq.contributions(&inp.q, &inp, &contact).unwrap() {
+        let parts = eq.contributions(&inp.q, &inp, &contact).unwrap();
+        // The decomposition is exact: round-off of a sum of terms up to ~10² N·m.
+        let total: f64 = parts.iter().map(|(_, f)| f[rot]).sum();
+        let scale: f64 = parts.iter().map(|(_, f)| f[rot].abs()).sum::<f64>() + 1.0;
+        assert!(
+            (total - r[rot]).abs() < 1e-9 * scale,
+            "frame {k}: sources add to {total}, the residual is {}",
+            r[rot]
+        );
+        for (name, f) in parts {
             let name = match name.strip_prefix("contact ") {
                 Some(i) => format!("contact {}", c.knee.pairs[i.parse::<usize>().unwrap()].name),
                 None => name,
