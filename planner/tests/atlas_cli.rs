@@ -1,18 +1,8 @@
 //! `kneeplan atlas build` end to end: each source recognised by its content, the parametric
 //! knee always indexed, a folder that is no knee source refused by name.
 
-use std::process::Command;
-
 fn kneeplan(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .args(args)
-        .output()
-        .expect("run kneeplan");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    kneeplan_testkit::cli::run(env!("CARGO_BIN_EXE_kneeplan"), args, &[])
 }
 
 #[test]

@@ -9,15 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn kneeplan(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .args(args)
-        .output()
-        .expect("run kneeplan");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    kneeplan_testkit::cli::run(env!("CARGO_BIN_EXE_kneeplan"), args, &[])
 }
 
 fn count(db: &Path, sql: &str) -> i64 {

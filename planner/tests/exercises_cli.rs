@@ -2,18 +2,9 @@
 //! the other verbs then use, and exit codes with messages that name the bad field.
 
 use std::path::Path;
-use std::process::Command;
 
 fn kneeplan(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .args(args)
-        .output()
-        .expect("run kneeplan");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    kneeplan_testkit::cli::run(env!("CARGO_BIN_EXE_kneeplan"), args, &[])
 }
 
 const SUBJECT: &str =

@@ -2,18 +2,8 @@
 //! meshes so that it runs in well under a minute, for the cartilage and for the menisci; and
 //! its refusals of bad input.
 
-use std::process::Command;
-
 fn kneeplan(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .args(args)
-        .output()
-        .expect("run kneeplan");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    kneeplan_testkit::cli::run(env!("CARGO_BIN_EXE_kneeplan"), args, &[])
 }
 
 /// The knee study on the meshes 150x1 and 300x2 with `extra` arguments: its JSON.

@@ -3,18 +3,9 @@
 //! runs in seconds per exercise; and a subject built from the shipped reference data.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn kneeplan(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .args(args)
-        .output()
-        .expect("run kneeplan");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
+    kneeplan_testkit::cli::run(env!("CARGO_BIN_EXE_kneeplan"), args, &[])
 }
 
 /// Plan settings for tests: a coarse tissue mesh (the pipeline is the same, the numbers
@@ -433,9 +424,9 @@ fn a_subject_built_from_the_shipped_data_plans_end_to_end() {
     let out = dir.path().join("plan");
     let s = settings(dir.path());
     // The example names its files under $KNEEPLAN_REFDATA.
-    let run = Command::new(env!("CARGO_BIN_EXE_kneeplan"))
-        .env("KNEEPLAN_REFDATA", &refdata)
-        .args([
+    let (code, _, stderr) = kneeplan_testkit::cli::run(
+        env!("CARGO_BIN_EXE_kneeplan"),
+        &[
             "plan",
             "--subject",
             subject.to_str().unwrap(),
@@ -446,12 +437,8 @@ fn a_subject_built_from_the_shipped_data_plans_end_to_end() {
             "--settings",
             s.to_str().unwrap(),
             "--json",
-        ])
-        .output()
-        .unwrap();
-    let (code, stderr) = (
-        run.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&run.stderr),
+        ],
+        &[("KNEEPLAN_REFDATA", refdata.as_os_str())],
     );
     assert_eq!(code, 0, "{stderr}");
     let plan = json(&out.join("plan.json"));

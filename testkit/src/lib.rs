@@ -1,10 +1,12 @@
 //! What kneeplan's tests and benchmarks share: where the reference data is ([`refdata`]),
+//! running the binary ([`cli::run`]),
 //! the fuzz-regression harness ([`fuzz`]), and comparison of a result's series with a
 //! reference's ([`series`]) that fails on NaN, on windows that do not overlap and on nothing
 //! compared.
 
 use std::path::PathBuf;
 
+pub mod cli;
 pub mod fuzz;
 pub mod series;
 

@@ -586,33 +586,15 @@ fn solve_frame(
 mod tests {
     use super::*;
 
-    use crate::io::osim::parse_osim;
     use crate::io::sto::Table;
     use crate::ms::motion::{AccelerationMethod, MotionSettings};
-    use std::path::Path;
+    use crate::ms::testing::{free_box, FREE_BOX_COORDINATES};
 
     /// A 10 kg box on a free joint, its centre of mass at `com` (body frame), held still at
     /// 0.1 m above ground for 1 s.
     fn still_box(com: [f64; 3]) -> (Model, Motion) {
-        let names = ["rx", "ry", "rz", "tx", "ty", "tz"];
-        let c: String = names
-            .iter()
-            .map(|n| {
-                format!("<Coordinate name=\"{n}\"><default_value>0</default_value></Coordinate>")
-            })
-            .collect();
-        let text = format!(
-            r#"<OpenSimDocument Version="40000"><Model name="m"><Ground name="ground"/>
-            <BodySet><objects><Body name="box"><mass>10</mass>
-            <mass_center>{} {} {}</mass_center><inertia>0.1 0.1 0.1 0 0 0</inertia></Body>
-            </objects></BodySet><JointSet><objects><FreeJoint name="free">
-            <socket_parent_frame>/ground</socket_parent_frame>
-            <socket_child_frame>/bodyset/box</socket_child_frame>
-            <coordinates>{c}</coordinates></FreeJoint></objects></JointSet></Model>
-            </OpenSimDocument>"#,
-            com[0], com[1], com[2]
-        );
-        let model = parse_osim(Path::new("box.osim"), &text).unwrap();
+        let model = free_box(com);
+        let names = FREE_BOX_COORDINATES;
         let mut table = Table::new("still", names.iter().map(|n| n.to_string()).collect());
         for k in 0..=20 {
             table.push_row(k as f64 * 0.05, &[0.0, 0.0, 0.0, 0.0, 0.1, 0.0]);

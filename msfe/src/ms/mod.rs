@@ -18,5 +18,7 @@ pub mod residual_reduction;
 pub mod sartori_2014;
 pub mod spline;
 pub mod static_optimization;
+#[cfg(test)]
+mod testing;
 pub mod tools;
 pub mod wrap;

@@ -509,30 +509,15 @@ pub fn reduce(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::osim::parse_osim;
-    use std::path::Path;
+    use crate::ms::testing::{free_box, FREE_BOX_COORDINATES};
 
     const G: f64 = 9.80665;
 
     /// A 10 kg box on a free joint and a motion that lifts it by 2 cm and sets it down over
     /// 1 s (ty = 0.1 + 0.02 sin⁴πt), starting and ending at rest (still, unaccelerated).
     fn lifted_box() -> (Model, Table) {
-        let names = ["rx", "ry", "rz", "tx", "ty", "tz"];
-        let c: String = names
-            .iter()
-            .map(|n| {
-                format!("<Coordinate name=\"{n}\"><default_value>0</default_value></Coordinate>")
-            })
-            .collect();
-        let text = format!(
-            r#"<OpenSimDocument Version="40000"><Model name="m"><Ground name="ground"/>
-            <BodySet><objects><Body name="box"><mass>10</mass><mass_center>0 0 0</mass_center>
-            <inertia>0.1 0.1 0.1 0 0 0</inertia></Body></objects></BodySet>
-            <JointSet><objects><FreeJoint name="free"><socket_parent_frame>/ground</socket_parent_frame>
-            <socket_child_frame>/bodyset/box</socket_child_frame><coordinates>{c}</coordinates>
-            </FreeJoint></objects></JointSet></Model></OpenSimDocument>"#
-        );
-        let model = parse_osim(Path::new("box.osim"), &text).unwrap();
+        let model = free_box([0.0; 3]);
+        let names = FREE_BOX_COORDINATES;
         let mut table = Table::new("lift", names.iter().map(|n| n.to_string()).collect());
         // Still for 0.2 s either side, as a trial's rest before and after its repetition.
         for k in -20..=120 {

@@ -590,11 +590,7 @@ fn solve(
         .map_err(|e| MsfeError::Invalid(format!("hybrid solver: {e:?}")))?;
     solver.solve();
     let sol = &solver.solution;
-    let status = match sol.status {
-        SolverStatus::Solved => FrameStatus::Solved,
-        SolverStatus::AlmostSolved => FrameStatus::AlmostSolved,
-        other => FrameStatus::Failed(format!("{other:?}")),
-    };
+    let status = FrameStatus::of(sol.status);
     let x = (0..nt)
         .map(|t| sol.x[t * n..(t + 1) * n].to_vec())
         .collect();

@@ -93,6 +93,18 @@ pub enum FrameStatus {
     Failed(String),
 }
 
+impl FrameStatus {
+    /// The frame's status from the QP solver's.
+    pub(crate) fn of(status: clarabel::solver::SolverStatus) -> FrameStatus {
+        use clarabel::solver::SolverStatus;
+        match status {
+            SolverStatus::Solved => FrameStatus::Solved,
+            SolverStatus::AlmostSolved => FrameStatus::AlmostSolved,
+            other => FrameStatus::Failed(format!("{other:?}")),
+        }
+    }
+}
+
 /// The solution at one frame.
 #[derive(Clone, Debug)]
 pub struct SoFrame {
@@ -644,12 +656,11 @@ fn solve_qp(
     };
     solver.solve();
     let sol = &solver.solution;
-    let status = match sol.status {
-        SolverStatus::Solved => FrameStatus::Solved,
-        SolverStatus::AlmostSolved => FrameStatus::AlmostSolved,
-        other => FrameStatus::Failed(format!("{other:?}")),
-    };
-    (sol.x[..n].to_vec(), status, sol.iterations)
+    (
+        sol.x[..n].to_vec(),
+        FrameStatus::of(sol.status),
+        sol.iterations,
+    )
 }
 
 #[cfg(test)]
