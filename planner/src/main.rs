@@ -33,6 +33,7 @@ mod fe_cmd;
 mod fe_run_cmd;
 mod knee_cmd;
 mod knee_passive_cmd;
+mod ms_kinematics_cmd;
 mod plan_cmd;
 mod validate_cmd;
 
@@ -185,6 +186,8 @@ enum AtlasVerb {
 #[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum MsVerb {
+    #[command(flatten)]
+    Kinematics(ms_kinematics_cmd::KinematicsVerb),
     /// Muscle-tendon lengths, fibre and tendon lengths and moment arms (OpenSim
     /// MuscleAnalysis files).
     #[command(
@@ -437,6 +440,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Noun::Knee(KneeVerbs::Passive(verb)) => knee_passive_cmd::run_cmd(verb),
         Noun::Fe(verb) => fe_cmd::run_cmd(verb),
         Noun::Exercises(verb) => exercises_cmd::run_cmd(verb),
+        Noun::Ms(MsVerb::Kinematics(verb)) => ms_kinematics_cmd::run_cmd(verb),
         Noun::Ms(MsVerb::Analyze {
             trial,
             muscles,

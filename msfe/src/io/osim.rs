@@ -24,8 +24,8 @@ use crate::ms::coordinate_limit_force::CoordinateLimitParams;
 use crate::ms::function::{CubicSpline, Function, SplineEnds};
 use crate::ms::model::{
     Actuator, ActuatorKind, Body, BodyId, BodyPoint, CoordId, Coordinate, CouplerConstraint,
-    GeometryPath, Joint, JointKind, LigamentSpec, Model, MotionType, MuscleSpec, PassiveForce,
-    PathPoint, PathWrap, PlacedWrapObject, TransformAxis,
+    GeometryPath, Joint, JointKind, LigamentSpec, Marker, Model, MotionType, MuscleSpec,
+    PassiveForce, PathPoint, PathWrap, PlacedWrapObject, TransformAxis,
 };
 use crate::ms::muscle::{MuscleParams, OPENSIM_CLASSES};
 use crate::ms::wrap::{Quadrant, WrapGeometry, WrapMethod, WrapObject};
@@ -73,6 +73,22 @@ fn parse_osim_with(path: &Path, text: &str, skip_unknown_forces: bool) -> Result
     let mut r = Reader::new(&f);
     r.skip_unknown_forces = skip_unknown_forces;
     r.read_model(model_node)
+}
+
+/// Reads an OpenSim marker-set file (`<MarkerSet>`, as ScaleTool's `marker_set_file`): its
+/// markers on `model`'s bodies.
+pub fn read_marker_set(path: &Path, model: &Model) -> Result<Vec<Marker>> {
+    let text = xml::read_to_string(path)?;
+    let doc = xml::parse(path, &text)?;
+    let f = XmlFile::new(path, &doc);
+    let root = doc.root_element();
+    let mut r = Reader::new(&f);
+    r.index_existing(model);
+    let markers = r.read_markers(root)?;
+    if markers.is_empty() {
+        return Err(f.err(root, "expected a <MarkerSet> with at least one <Marker>"));
+    }
+    Ok(markers)
 }
 
 /// Adds the forces of an OpenSim force-set file (such as an actuators file) to `model`;
@@ -428,6 +444,7 @@ impl<'f, 'a> Reader<'f, 'a> {
             passive_forces: Vec::new(),
             ligaments: Vec::new(),
             body_joint,
+            markers: Vec::new(),
         };
 
         for c in set_members(m, "ConstraintSet") {
@@ -487,7 +504,42 @@ impl<'f, 'a> Reader<'f, 'a> {
         for n in set_members(m, "ForceSet") {
             self.read_force(n, &mut model)?;
         }
+        model.markers = self.read_markers(m)?;
         Ok(model)
+    }
+
+    /// The members of the `MarkerSet` under `n` (a model, or a marker-set file's root).
+    fn read_markers(&self, n: Node) -> Result<Vec<Marker>> {
+        let f = self.f;
+        let mut out: Vec<Marker> = Vec::new();
+        for k in set_members(n, "MarkerSet") {
+            if k.tag_name().name() != "Marker" {
+                return Err(f.unsupported(k));
+            }
+            let name = k.attribute("name").unwrap_or("").trim().to_string();
+            if name.is_empty() {
+                return Err(f.err(k, "a <Marker> needs a name"));
+            }
+            if out.iter().any(|m| m.name == name) {
+                return Err(f.err(k, format!("marker '{name}' is defined twice")));
+            }
+            let frame = f
+                .text(k, "socket_parent_frame")
+                .or_else(|| f.text(k, "body"))
+                .ok_or_else(|| {
+                    f.err(
+                        k,
+                        format!("marker '{name}' lacks <socket_parent_frame> or <body>"),
+                    )
+                })?;
+            out.push(Marker {
+                body: self.body(k, frame)?,
+                location: Vector3::from(finite3(f, k, "location")?),
+                fixed: f.bool_or(k, "fixed", false)?,
+                name,
+            });
+        }
+        Ok(out)
     }
 
     fn raw_joint_v4(&self, j: Node<'a, 'a>) -> Result<RawJoint<'a>> {

@@ -291,6 +291,7 @@ mod tests {
             passive_forces: vec![],
             ligaments: vec![],
             body_joint: vec![None, Some(0)],
+            markers: vec![],
         }
     }
 

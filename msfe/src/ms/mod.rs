@@ -8,6 +8,7 @@ pub mod filter;
 pub mod fluit_2014;
 pub mod function;
 pub mod inverse_dynamics;
+pub mod inverse_kinematics;
 pub mod kinematics;
 pub mod model;
 pub mod motion;
@@ -16,6 +17,7 @@ pub mod muscle_analysis;
 pub mod path;
 pub mod residual_reduction;
 pub mod sartori_2014;
+pub mod scale_tool;
 pub mod spline;
 pub mod static_optimization;
 #[cfg(test)]

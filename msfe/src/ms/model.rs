@@ -135,6 +135,19 @@ pub struct BodyPoint {
     pub location: Vector3<f64>,
 }
 
+/// A marker fixed on a body (OpenSim `Marker`): where a skin marker of the lab's marker set
+/// sits on the model.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Marker {
+    pub name: String,
+    pub body: BodyId,
+    /// Location in the body frame [m].
+    pub location: Vector3<f64>,
+    /// Held where it is by marker placement (OpenSim `fixed`); free markers move to the
+    /// measured ones.
+    pub fixed: bool,
+}
+
 /// One point of a muscle path.
 // Points are stored by value in one list per path; boxing would cost an indirection per point.
 #[allow(clippy::large_enum_variant)]
@@ -276,6 +289,9 @@ pub struct Model {
     pub ligaments: Vec<LigamentSpec>,
     /// For each body, the joint whose child it is (`None` for ground).
     pub body_joint: Vec<Option<usize>>,
+    /// The model's marker set.
+    #[serde(default)]
+    pub markers: Vec<Marker>,
 }
 
 impl Model {
@@ -284,6 +300,10 @@ impl Model {
             .iter()
             .position(|b| b.name == name)
             .map(|i| BodyId(i as u32))
+    }
+
+    pub fn marker_index(&self, name: &str) -> Option<usize> {
+        self.markers.iter().position(|m| m.name == name)
     }
 
     pub fn muscle_index(&self, name: &str) -> Option<usize> {

@@ -1,5 +1,5 @@
-//! The OpenSim tools kneeplan reproduces, over whole trials: muscle analysis, inverse
-//! dynamics and static optimisation. Each takes its inputs as data and returns OpenSim
+//! The OpenSim tools kneeplan reproduces, over whole trials: inverse kinematics, muscle
+//! analysis, inverse dynamics and static optimisation. Each takes its inputs as data and returns OpenSim
 //! storage tables named as OpenSim names its result files.
 
 use std::path::{Path, PathBuf};
@@ -8,6 +8,9 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use super::inverse_dynamics::{BodyLoad, InverseDynamics};
+use super::inverse_kinematics::{
+    IkFrame, IkSettings, InverseKinematics, TrackedCoordinate, TrackedMarker,
+};
 use super::kinematics::Frame;
 use super::model::{BodyId, CoordId, Model, MotionType};
 use super::motion::{AccelerationMethod, Motion, MotionSettings};
@@ -16,8 +19,9 @@ use super::muscle_analysis::PathEvaluator;
 use super::static_optimization::{FrameStatus, SoFrame, SoSettings, StaticOptimization};
 use crate::io::external_loads::ExternalLoads;
 use crate::io::osim::{append_force_set_file, read_osim};
-use crate::io::setup::{AnalyzeSetup, InverseDynamicsSetup};
+use crate::io::setup::{AnalyzeSetup, CoordinateTarget, IkTaskSet, InverseDynamicsSetup};
 use crate::io::sto::{read_sto, Table};
+use crate::io::trc::MarkerTrajectories;
 use crate::{MsfeError, Result};
 
 /// Activation at which muscle analysis reports fibre and tendon lengths (OpenSim's default
@@ -494,6 +498,221 @@ pub fn static_optimization(
         activation,
         force,
         frames: frames.into_iter().map(|(f, _)| f).collect(),
+    })
+}
+
+/// The result of inverse kinematics over a trial.
+#[derive(Clone, Debug)]
+pub struct IkRun {
+    /// Tracked markers' names, in the order of each frame's errors.
+    pub markers: Vec<String>,
+    pub time: Vec<f64>,
+    pub frames: Vec<IkFrame>,
+}
+
+impl IkRun {
+    /// The coordinates as OpenSim writes them (`Coordinates`, rotations in degrees).
+    pub fn coordinates_table(&self, model: &Model) -> Table {
+        let labels = model.coordinates.iter().map(|c| c.name.clone()).collect();
+        let mut t = Table::new("Coordinates", labels);
+        t.in_degrees = true;
+        t.description = "Units are S.I. units (second, meters, Newtons, ...)\nIf the header above contains a line with 'inDegrees', this indicates whether rotational values are in degrees (yes) or radians (no).".into();
+        let mut row = vec![0.0; model.nq()];
+        for (time, f) in self.time.iter().zip(&self.frames) {
+            for (k, c) in model.coordinates.iter().enumerate() {
+                row[k] = match c.motion_type {
+                    MotionType::Translational => f.q[k],
+                    _ => f.q[k].to_degrees(),
+                };
+            }
+            t.push_row(*time, &row);
+        }
+        t
+    }
+
+    /// Marker errors per frame, as OpenSim's `_ik_marker_errors.sto` [m², m, m].
+    pub fn errors_table(&self) -> Table {
+        let mut t = Table::new(
+            "Model Marker Errors from IK",
+            [
+                "total_squared_error",
+                "marker_error_RMS",
+                "marker_error_max",
+            ]
+            .map(String::from)
+            .to_vec(),
+        );
+        for (time, f) in self.time.iter().zip(&self.frames) {
+            t.push_row(
+                *time,
+                &[f.total_squared_error(), f.rms_error(), f.max_error().0],
+            );
+        }
+        t
+    }
+
+    /// Times of the frames whose iteration did not converge.
+    pub fn unconverged(&self) -> Vec<f64> {
+        self.time
+            .iter()
+            .zip(&self.frames)
+            .filter(|(_, f)| !f.converged)
+            .map(|(t, _)| *t)
+            .collect()
+    }
+}
+
+/// Inverse kinematics over the marker frames within [t0, t1] (clipped to the data, as
+/// OpenSim's tool does), each frame warm-started from the one before. Markers weigh as
+/// OpenSim's tool weighs them: a task's weight where it applies, none where it does not, and
+/// 1 for a marker of both the model and the data that no task names. `coordinates` gives the
+/// targets of `from_file` coordinate tasks (rotations in degrees if the table says so),
+/// interpolated linearly at each frame's time.
+pub fn inverse_kinematics(
+    model: &Model,
+    data: &MarkerTrajectories,
+    tasks: &IkTaskSet,
+    coordinates: Option<&Table>,
+    window: (f64, f64),
+    settings: IkSettings,
+) -> Result<IkRun> {
+    let mut tracked = Vec::new();
+    let mut columns = Vec::new();
+    let mut names = Vec::new();
+    for (k, mk) in model.markers.iter().enumerate() {
+        let Some(col) = data.marker_index(&mk.name) else {
+            continue;
+        };
+        let weight = match tasks.markers.iter().find(|t| t.name == mk.name) {
+            Some(t) if t.apply => t.weight,
+            Some(_) => 0.0,
+            None => 1.0,
+        };
+        if weight > 0.0 {
+            tracked.push(TrackedMarker { marker: k, weight });
+            columns.push(col);
+            names.push(mk.name.clone());
+        }
+    }
+    if tracked.is_empty() {
+        return Err(MsfeError::Invalid(format!(
+            "{}: no marker of the data is on model '{}' with a weight > 0 (the data has {}; the model {})",
+            data.path.display(),
+            model.name,
+            data.markers.iter().take(6).cloned().collect::<Vec<_>>().join(", "),
+            model.markers.iter().take(6).map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let mut coord_tasks = Vec::new();
+    let mut sources = Vec::new();
+    for t in tasks
+        .coordinates
+        .iter()
+        .filter(|t| t.apply && t.weight > 0.0)
+    {
+        let id = model.coord_id(&t.name).ok_or_else(|| MsfeError::NotFound {
+            path: data.path.clone(),
+            what: "coordinate",
+            name: t.name.clone(),
+            context: format!(" (an IK coordinate task; model '{}')", model.name),
+        })?;
+        let c = &model.coordinates[id.index()];
+        let source = match t.target {
+            CoordinateTarget::DefaultValue => Err(c.default_value),
+            CoordinateTarget::ManualValue(v) => Err(v),
+            CoordinateTarget::FromFile => {
+                let table = coordinates.ok_or_else(|| {
+                    MsfeError::Invalid(format!(
+                        "IK coordinate task '{}' takes its value from a coordinate file, and none is given",
+                        t.name
+                    ))
+                })?;
+                let col = table
+                    .column_index(&t.name)
+                    .ok_or_else(|| MsfeError::NotFound {
+                        path: table.path.clone(),
+                        what: "column",
+                        name: t.name.clone(),
+                        context: " (an IK coordinate task from_file)".into(),
+                    })?;
+                let deg = table.in_degrees && c.motion_type != MotionType::Translational;
+                Ok((table, col, deg))
+            }
+        };
+        coord_tasks.push(TrackedCoordinate {
+            coordinate: id,
+            weight: t.weight,
+        });
+        sources.push(source);
+    }
+    let (Some(&a), Some(&b)) = (data.time.first(), data.time.last()) else {
+        return Err(MsfeError::Invalid(format!(
+            "{}: no marker frames",
+            data.path.display()
+        )));
+    };
+    let (t0, t1) = (window.0.max(a), window.1.min(b));
+    if t0 > t1 + 1e-9 {
+        return Err(MsfeError::TimeRange {
+            path: data.path.clone(),
+            t0: window.0,
+            t1: window.1,
+            data_t0: a,
+            data_t1: b,
+        });
+    }
+    let rows: Vec<usize> = (0..data.time.len())
+        .filter(|&r| data.time[r] >= t0 - 1e-9 && data.time[r] <= t1 + 1e-9)
+        .collect();
+    let ik = InverseKinematics::new(model, tracked, coord_tasks, settings)?;
+    // Contiguous runs of frames, one per thread, each warm-started along itself from a cold
+    // first frame.
+    let runs = rows
+        .len()
+        .div_ceil(rayon::current_num_threads().max(1))
+        .max(1);
+    let solved: Vec<Result<Vec<(f64, IkFrame)>>> = rows
+        .par_chunks(runs)
+        .map(|chunk| {
+            let mut q = model.default_q();
+            let mut observed = vec![None; columns.len()];
+            let mut targets = vec![0.0; sources.len()];
+            let mut out = Vec::with_capacity(chunk.len());
+            for (i, &r) in chunk.iter().enumerate() {
+                let t = data.time[r];
+                for (o, &c) in observed.iter_mut().zip(&columns) {
+                    *o = data.positions[r][c];
+                }
+                for (v, s) in targets.iter_mut().zip(&sources) {
+                    *v = match s {
+                        Err(v) => *v,
+                        Ok((table, col, deg)) => {
+                            let x = table.interp(*col, t);
+                            if *deg {
+                                x.to_radians()
+                            } else {
+                                x
+                            }
+                        }
+                    };
+                }
+                out.push((t, ik.solve(&observed, &targets, &mut q, i == 0)?));
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut frames = Vec::with_capacity(rows.len());
+    let mut time = Vec::with_capacity(rows.len());
+    for chunk in solved {
+        for (t, f) in chunk? {
+            time.push(t);
+            frames.push(f);
+        }
+    }
+    Ok(IkRun {
+        markers: names,
+        time,
+        frames,
     })
 }
 
