@@ -163,6 +163,19 @@ pub fn format_external_loads(name: &str, forces: &[ExternalForceSpec], datafile:
     s
 }
 
+/// Writes an ExternalLoads file (see [`format_external_loads`]), atomically.
+pub fn write_external_loads(
+    path: &Path,
+    name: &str,
+    forces: &[ExternalForceSpec],
+    datafile: &str,
+) -> Result<()> {
+    super::sto::write_atomic(
+        path,
+        format_external_loads(name, forces, datafile).as_bytes(),
+    )
+}
+
 impl ExternalLoads {
     /// Reads an ExternalLoads file and the data file it names (relative to the file). With a
     /// `window` [t0, t1], the interpolants are fitted over that window and

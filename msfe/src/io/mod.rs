@@ -4,6 +4,7 @@
 pub mod c3d;
 pub mod ceinms;
 pub mod external_loads;
+pub mod force_plates;
 pub mod jam;
 pub mod osim;
 pub mod setup;
