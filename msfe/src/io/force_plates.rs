@@ -1752,58 +1752,60 @@ mod tests {
         assert!(worst < 5.0, "{worst}");
     }
 
-    #[test]
-    fn bad_input_names_the_file_and_what_was_expected() {
-        // No FORCE_PLATFORM group.
-        let s = Synth::new(2, 1, 6, 10);
-        let e = ground_reactions(&load(&s), &GrfSettings::default())
+    fn error_of(s: &Synth) -> String {
+        ground_reactions(&load(s), &GrfSettings::default())
             .unwrap_err()
-            .to_string();
+            .to_string()
+    }
+
+    #[test]
+    fn a_file_without_force_platform_group_is_refused() {
+        let e = error_of(&Synth::new(2, 1, 6, 10));
         assert!(
             e.contains("plate.c3d") && e.contains("FORCE_PLATFORM") && e.contains("USED, TYPE"),
             "{e}"
         );
-        // No plates.
         let mut s = plate_file(2);
         s.param("FORCE_PLATFORM", "USED", Value::Int(vec![], vec![0]));
-        let e = ground_reactions(&load(&s), &GrfSettings::default())
-            .unwrap_err()
-            .to_string();
+        let e = error_of(&s);
         assert!(e.contains("plate.c3d") && e.contains("USED is 0"), "{e}");
-        // A channel index out of range.
+    }
+
+    #[test]
+    fn a_channel_index_out_of_range_is_refused() {
         let mut s = plate_file(2);
         s.param(
             "FORCE_PLATFORM",
             "CHANNEL",
             Value::Int(vec![6, 1], vec![2, 3, 4, 5, 6, 9]),
         );
-        let e = ground_reactions(&load(&s), &GrfSettings::default())
-            .unwrap_err()
-            .to_string();
+        let e = error_of(&s);
         assert!(
             e.contains("plate.c3d")
                 && e.contains("channel 6 of plate 1 is analog channel 9")
                 && e.contains("expected 1 to 8"),
             "{e}"
         );
-        // An unsupported plate type.
+    }
+
+    #[test]
+    fn an_unsupported_plate_type_is_refused() {
         let mut s = plate_file(2);
         s.param("FORCE_PLATFORM", "TYPE", Value::Int(vec![1], vec![1]));
-        let e = ground_reactions(&load(&s), &GrfSettings::default())
-            .unwrap_err()
-            .to_string();
+        let e = error_of(&s);
         assert!(
             e.contains("plate.c3d")
                 && e.contains("plate 1 is of type 1")
                 && e.contains("expected type 2"),
             "{e}"
         );
-        // NaN in the analog data of a plate.
+    }
+
+    #[test]
+    fn nan_in_a_plate_channel_is_refused() {
         let mut s = plate_file(2);
         s.analog[7][3] = f32::NAN;
-        let e = ground_reactions(&load(&s), &GrfSettings::default())
-            .unwrap_err()
-            .to_string();
+        let e = error_of(&s);
         assert!(
             e.contains("plate.c3d")
                 && e.contains("channel 4 'Fz'")
@@ -1815,6 +1817,10 @@ mod tests {
         let mut s = plate_file(2);
         s.analog[7][0] = f32::NAN;
         assert!(ground_reactions(&load(&s), &GrfSettings::default()).is_ok());
+    }
+
+    #[test]
+    fn malformed_plate_parameters_are_refused() {
         // Too few CORNERS; a type-4 plate without CAL_MATRIX; degenerate corners.
         let mut s = plate_file(2);
         s.param(
@@ -1824,13 +1830,18 @@ mod tests {
         );
         let e = force_plates(&load(&s)).unwrap_err().to_string();
         assert!(
-            e.contains("CORNERS has 9 numbers") && e.contains("expected 12"),
+            e.contains("plate.c3d")
+                && e.contains("CORNERS has 9 numbers")
+                && e.contains("expected 12"),
             "{e}"
         );
         let mut s = plate_file(2);
         s.param("FORCE_PLATFORM", "TYPE", Value::Int(vec![1], vec![4]));
         let e = force_plates(&load(&s)).unwrap_err().to_string();
-        assert!(e.contains("CAL_MATRIX is missing"), "{e}");
+        assert!(
+            e.contains("plate.c3d") && e.contains("CAL_MATRIX is missing"),
+            "{e}"
+        );
         let mut s = plate_file(2);
         s.param(
             "FORCE_PLATFORM",
@@ -1838,7 +1849,10 @@ mod tests {
             Value::Float(vec![3, 4, 1], vec![1.0; 12]),
         );
         let e = force_plates(&load(&s)).unwrap_err().to_string();
-        assert!(e.contains("do not span a plane"), "{e}");
+        assert!(
+            e.contains("plate.c3d") && e.contains("do not span a plane"),
+            "{e}"
+        );
         // A cut-off at or above half the analog rate (500 Hz here).
         let s = plate_file(2);
         let e = ground_reactions(
