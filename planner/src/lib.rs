@@ -16,6 +16,7 @@ pub mod report;
 pub mod routine;
 pub mod run_file;
 pub mod safe_dose;
+pub mod session;
 pub mod slurm;
 pub mod studies;
 pub mod subject_models;

@@ -1,11 +1,18 @@
-//! `kneeplan ms ik` and `kneeplan ms scale`: OpenSim's InverseKinematicsTool and ScaleTool
-//! from their setup files (or the same settings as flags).
+//! A lab session's kinematics and kinetics: `kneeplan ms scale` and `kneeplan ms ik`
+//! (OpenSim's ScaleTool and InverseKinematicsTool from their setup files, or the same
+//! settings as flags) and `kneeplan ms grf` (C3D force plates to an OpenSim ground reaction
+//! file).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
+use msfe::io::c3d::read_c3d_markers;
+use msfe::io::force_plates::{
+    assign_stances_to_markers, grf_per_foot, grf_per_plate, ground_reactions_from_c3d, write_grf,
+    FootMarkers, GrfSettings,
+};
 use msfe::io::markers::read_markers;
 use msfe::io::osim::read_osim;
 use msfe::io::setup::{read_inverse_kinematics_setup, read_scale_setup, IkTaskSet};
@@ -16,6 +23,42 @@ use msfe::ms::tools;
 
 #[derive(Subcommand)]
 pub enum KinematicsVerb {
+    /// Ground reactions from a C3D's force plates: forces, centres of pressure and free
+    /// moments in the lab frame, low-pass filtered and thresholded, each stance given to the
+    /// foot whose markers are nearest its centre of pressure; writes an OpenSim `_grf.mot` and
+    /// its ExternalLoads file.
+    #[command(after_help = "Example:
+  kneeplan ms grf walk.c3d --right-markers R_FCC,R_FM1,R_FM5 --left-markers L_FCC,L_FM1,L_FM5 \\
+      --axes x,z,-y --out grf/")]
+    Grf {
+        /// The C3D file.
+        c3d: PathBuf,
+        /// Low-pass cut-off [Hz] (zero-lag 4th-order Butterworth); 0 for none.
+        #[arg(long, default_value_t = 15.0)]
+        cutoff_hz: f64,
+        /// Vertical force below which a plate is unloaded [N].
+        #[arg(long, default_value_t = 20.0)]
+        threshold_n: f64,
+        /// The written axes as signed lab axes (`x,z,-y` turns a Z-up lab into OpenSim's Y-up).
+        #[arg(long, default_value = "x,y,z")]
+        axes: String,
+        /// Heel and toe markers of the right foot (per-foot files; else one force per plate).
+        #[arg(long, value_delimiter = ',')]
+        right_markers: Vec<String>,
+        /// Heel and toe markers of the left foot.
+        #[arg(long, value_delimiter = ',')]
+        left_markers: Vec<String>,
+        /// Bodies the feet's forces apply to.
+        #[arg(long, default_value = "calcn_r")]
+        right_body: String,
+        #[arg(long, default_value = "calcn_l")]
+        left_body: String,
+        /// Output folder (default: beside the C3D).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
     /// Scale a generic model to a subject (OpenSim ScaleTool): measurement-based and manual
     /// scale factors, masses to the subject's, then marker placement on the static trial.
     /// Writes the scaled model, the applied scale set, the marker-placed model and the
@@ -64,6 +107,38 @@ pub enum KinematicsVerb {
 pub fn run_cmd(verb: KinematicsVerb) -> Result<ExitCode> {
     match verb {
         KinematicsVerb::Scale { setup, out, json } => scale(&setup, out, json),
+        KinematicsVerb::Grf {
+            c3d,
+            cutoff_hz,
+            threshold_n,
+            axes,
+            right_markers,
+            left_markers,
+            right_body,
+            left_body,
+            out,
+            json,
+        } => {
+            let settings = GrfSettings {
+                cutoff_hz: (cutoff_hz > 0.0).then_some(cutoff_hz),
+                threshold_n: Some(threshold_n),
+                output_axes: axes.parse()?,
+                ..GrfSettings::default()
+            };
+            let feet: Vec<FootMarkers> = [
+                ("r", right_body, right_markers),
+                ("l", left_body, left_markers),
+            ]
+            .into_iter()
+            .filter(|(_, _, m)| !m.is_empty())
+            .map(|(name, body, markers)| FootMarkers {
+                name: name.into(),
+                body,
+                markers,
+            })
+            .collect();
+            grf(&c3d, &settings, &feet, out, json)
+        }
         KinematicsVerb::Ik {
             setup,
             model,
@@ -244,6 +319,56 @@ fn scale(setup: &Path, out: Option<PathBuf>, json: bool) -> Result<ExitCode> {
         for (p, _) in &files {
             say!("wrote {}", p.display());
         }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn grf(
+    c3d: &Path,
+    settings: &GrfSettings,
+    feet: &[FootMarkers],
+    out: Option<PathBuf>,
+    json: bool,
+) -> Result<ExitCode> {
+    let gr = ground_reactions_from_c3d(c3d, settings)?;
+    let (output, assignment) = if feet.is_empty() {
+        let bodies: Vec<String> = (1..=gr.plates.len()).map(|k| format!("plate{k}")).collect();
+        (grf_per_plate(&gr, &bodies)?, None)
+    } else {
+        let markers = read_c3d_markers(c3d)?;
+        let a = assign_stances_to_markers(&gr, &markers, feet)?;
+        (grf_per_foot(&gr, &a)?, Some(a))
+    };
+    let stem = c3d
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("trial")
+        .to_string();
+    let dir = out.unwrap_or_else(|| c3d.parent().unwrap_or(Path::new(".")).to_path_buf());
+    let (mot, xml) = (
+        dir.join(format!("{stem}_grf.mot")),
+        dir.join(format!("{stem}_grf.xml")),
+    );
+    write_grf(&output, &mot, &xml)?;
+    if json {
+        let v = serde_json::json!({
+            "plates": gr.plates.len(),
+            "stances": gr.stances.len(),
+            "assignment": assignment.as_ref().map(|a| a.to_string()),
+            "notes": gr.notes,
+            "written": [mot.display().to_string(), xml.display().to_string()],
+        });
+        say!("{v}");
+    } else {
+        say!("{} plates, {} stances", gr.plates.len(), gr.stances.len());
+        if let Some(a) = &assignment {
+            say!("{a}");
+        }
+        for n in &gr.notes {
+            say!("note: {n}");
+        }
+        say!("wrote {}", mot.display());
+        say!("wrote {}", xml.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -379,4 +379,7 @@ pub struct PlanOutput {
     pub timings_s: BTreeMap<String, f64>,
     /// What the plan could not do or changed (failed evaluations, unused inputs).
     pub notes: Vec<String>,
+    /// The lab session the plan started from (`plan --session`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub session: Option<crate::session::SessionSummary>,
 }

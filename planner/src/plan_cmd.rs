@@ -50,13 +50,20 @@ pub struct PlanOptions {
 #[derive(clap::Args)]
 #[command(after_help = "Examples:
   kneeplan plan --out plan/                       # the embedded default subject
+  kneeplan plan --session lab/subject01/ --out plan/   # scale, IK, ID from the lab's files
   kneeplan plan --subject patient.toml --out plan/ --limit 'tibial_medial_*.max_shear_strain=..0.25'
   kneeplan plan --subject patient.toml --atlas atlas/ --exercises level_walking,double_leg_squat --out plan/")]
 pub struct PlanArgs {
     /// The subject file (TOML; see exercises/src/subject.rs). Default: the embedded default
     /// subject (generic model, parametric knee, built-in templates).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "session")]
     pub subject: Option<PathBuf>,
+    /// A lab session folder holding `session.toml` (a subject file with a [session] section
+    /// naming the ScaleTool setup and the movement trials; see planner/src/session.rs): it is
+    /// scaled, tracked by inverse kinematics and inverse dynamics into `OUT/session/`, and the
+    /// subject file written there is planned.
+    #[arg(long)]
+    pub session: Option<PathBuf>,
     #[arg(long, default_value = "kneeplan-plan")]
     pub out: PathBuf,
     #[command(flatten)]
@@ -151,6 +158,7 @@ fn resolve(subject: Option<&Path>, options: &PlanOptions, cache: &Path) -> Resul
         limits: limits_table(options)?,
         overrides,
         routine: routine_settings(options)?,
+        session: None,
     })
 }
 
@@ -213,7 +221,8 @@ pub fn plan_run(run: &RunFile, out: &Path, quiet: bool) -> Result<PlanOutput> {
         bar.inc(1);
         bar.set_message(m.to_string());
     };
-    let p = plan(&inputs, &progress)?;
+    let mut p = plan(&inputs, &progress)?;
+    p.session = run.session.clone();
     bar.finish_and_clear();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     write_atomic(
@@ -250,13 +259,34 @@ pub fn run_plan(args: PlanArgs) -> Result<ExitCode> {
         .cache
         .clone()
         .unwrap_or_else(|| args.out.join("cache.sqlite"));
-    let p = plan_subject(
-        args.subject.as_deref(),
-        &args.out,
-        &args.options,
-        &cache,
-        args.json,
-    )?;
+    let p = match &args.session {
+        None => plan_subject(
+            args.subject.as_deref(),
+            &args.out,
+            &args.options,
+            &cache,
+            args.json,
+        )?,
+        Some(dir) => {
+            let file = if dir.is_dir() {
+                dir.join("session.toml")
+            } else {
+                dir.clone()
+            };
+            let summary = planner::session::prepare(&file, &args.out.join("session"))?;
+            if !args.json {
+                say!(
+                    "session: {} trial(s) tracked{}, model {}",
+                    summary.trials.len(),
+                    if summary.reused { " (reused)" } else { "" },
+                    summary.model.display()
+                );
+            }
+            let mut run = resolve(Some(&summary.subject_file), &args.options, &cache)?;
+            run.session = Some(summary);
+            plan_run(&run, &args.out, args.json)?
+        }
+    };
     if args.json {
         say!("{}", summary_json(&p, &args.out));
     } else {

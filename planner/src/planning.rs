@@ -302,6 +302,7 @@ pub fn plan(inputs: &PlanInputs<'_>, progress: Progress<'_>) -> Result<PlanOutpu
         }),
         timings_s: timings,
         notes,
+        session: None,
     })
 }
 

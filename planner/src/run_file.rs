@@ -81,6 +81,9 @@ pub struct RunFile {
     /// The command line's limit overrides (the subject file's are in the subject file).
     pub overrides: Vec<LimitOverride>,
     pub routine: RoutineSettings,
+    /// The lab session the subject file was made from (`plan --session`), as processed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub session: Option<crate::session::SessionSummary>,
 }
 
 impl RunFile {
@@ -149,6 +152,7 @@ mod tests {
             limits: LimitsTable::embedded().unwrap(),
             overrides: vec![LimitOverride::parse("*.contact_pressure_mpa=..9", "--limit").unwrap()],
             routine: RoutineSettings::embedded().unwrap(),
+            session: None,
         }
     }
 

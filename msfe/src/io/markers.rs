@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use super::c3d::read_c3d_markers;
 use super::trc::{read_trc, MarkerTrajectories};
 use crate::{MsfeError, Result};
 
@@ -15,6 +16,7 @@ pub fn read_markers(path: &Path) -> Result<MarkerTrajectories> {
         .as_deref()
     {
         Some("trc") => read_trc(path),
+        Some("c3d") => read_c3d_markers(path),
         _ => Err(MsfeError::Invalid(format!(
             "{}: expected marker trajectories in a .trc or .c3d file",
             path.display()

@@ -369,6 +369,34 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
         }),
         timings_s: [("total".to_string(), 812.0), ("fe".to_string(), 700.0)].into(),
         notes: vec!["a <note> with & hostile text".into()],
+        session: (subject == 1).then(session),
+    }
+}
+
+/// A lab session with a trial whose residuals exceed Hicks's bounds.
+fn session() -> crate::session::SessionSummary {
+    crate::session::SessionSummary {
+        file: "lab/<s&1>/session.toml".into(),
+        subject_file: "out/session/subject.toml".into(),
+        model: "out/session/s1_scaled_placed.osim".into(),
+        scale_factors: vec![
+            ("pelvis".into(), [1.02; 3]),
+            ("femur_r".into(), [1.1, 1.2, 1.1]),
+        ],
+        static_marker_rms_mm: 33.5,
+        pelvis_height_m: 1.03,
+        trials: vec![crate::session::TrialSummary {
+            name: "walk1".into(),
+            exercise: Some("level_walking".into()),
+            frames: 73,
+            markers: 31,
+            marker_rms_mean_mm: 21.4,
+            marker_rms_max_mm: 23.6,
+            residual_force_ratio: Some(0.2),
+            residual_moment_ratio: Some(0.004),
+            ..Default::default()
+        }],
+        reused: false,
     }
 }
 

@@ -175,7 +175,67 @@ fn subject_section(doc: &mut Doc, plan: &PlanOutput) {
         ]);
     }
     doc.table(&t);
+    if let Some(session) = &plan.session {
+        lab_session(doc, session);
+    }
     doc.close("section");
+}
+
+/// What the lab session gave: scaling, marker tracking, residuals (Hicks 2015 bounds).
+fn lab_session(doc: &mut Doc, s: &crate::session::SessionSummary) {
+    doc.el("h3", "From the lab session");
+    doc.note(&format!(
+        "Session {}: the generic model was scaled to the static trial and its markers placed \
+         (static pose marker RMS {} mm before placement); each trial was tracked by inverse \
+         kinematics and, with its ground reactions, inverse dynamics on that model{}.",
+        s.file.display(),
+        fmt_num(s.static_marker_rms_mm),
+        if s.reused {
+            " (outputs reused from the session's cache)"
+        } else {
+            ""
+        }
+    ));
+    let mut t = Table::new(["body", "scale factor"]);
+    t.caption = Some("Scale factors".to_string());
+    for (b, f) in &s.scale_factors {
+        let text = if (f[0] - f[1]).abs() < 1e-12 && (f[1] - f[2]).abs() < 1e-12 {
+            fmt_num(f[0])
+        } else {
+            f.iter()
+                .map(|v| fmt_num(*v))
+                .collect::<Vec<_>>()
+                .join(" × ")
+        };
+        t.row(vec![Cell::text(b.as_str()), Cell::text(text)]);
+    }
+    doc.table(&t);
+    let mut t = Table::new([
+        "trial",
+        "activity",
+        "frames",
+        "marker RMS mean [mm]",
+        "marker RMS worst [mm]",
+        "residual force / peak force (≤ 0.05)",
+        "residual moment / (pelvis height × peak force) (≤ 0.01)",
+    ]);
+    t.caption = Some("Tracked trials".to_string());
+    let ratio = |x: Option<f64>, bound: f64| match x {
+        Some(v) => Cell::Badge(fmt_num(v), if v <= bound { "ok" } else { "warn" }),
+        None => Cell::text("—"),
+    };
+    for tr in &s.trials {
+        t.row(vec![
+            Cell::text(tr.name.as_str()),
+            Cell::text(tr.exercise.as_deref().unwrap_or("—")),
+            Cell::Num(tr.frames as f64),
+            Cell::Num(tr.marker_rms_mean_mm),
+            Cell::Num(tr.marker_rms_max_mm),
+            ratio(tr.residual_force_ratio, 0.05),
+            ratio(tr.residual_moment_ratio, 0.01),
+        ]);
+    }
+    doc.table(&t);
 }
 
 fn ranking_section(doc: &mut Doc, plan: &PlanOutput, ranked: &[&crate::plan::RankEntry]) {
