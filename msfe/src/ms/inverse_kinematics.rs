@@ -41,8 +41,9 @@ use crate::{MsfeError, Result};
 /// How the iteration stops.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct IkSettings {
-    /// Largest coordinate change [rad or m] of a converged iteration. Default 1e-9: far below
-    /// marker noise (a 1e-9 rad change moves a marker 1 m away by 1 nm).
+    /// Largest coordinate change [rad or m] of a converged iteration. Default 1e-6: far below
+    /// marker noise (a 1e-6 rad change moves a marker 1 m away by 1 µm); on Gait2354 walking
+    /// 1e-9 changes no coordinate by more than 1e-5°. Bounds (0, ∞).
     pub step_tolerance: f64,
     /// Iterations per frame before the frame is reported unconverged. Default 200.
     pub max_iterations: usize,
@@ -51,7 +52,7 @@ pub struct IkSettings {
 impl Default for IkSettings {
     fn default() -> Self {
         IkSettings {
-            step_tolerance: 1e-7,
+            step_tolerance: 1e-6,
             max_iterations: 200,
         }
     }
@@ -138,6 +139,14 @@ impl<'m> InverseKinematics<'m> {
         coordinates: Vec<TrackedCoordinate>,
         settings: IkSettings,
     ) -> Result<InverseKinematics<'m>> {
+        if !(settings.step_tolerance.is_finite() && settings.step_tolerance > 0.0) {
+            return Err(MsfeError::InvalidParameter {
+                component: "inverse kinematics".into(),
+                parameter: "step_tolerance",
+                value: settings.step_tolerance,
+                expected: "finite and > 0 [rad or m]".into(),
+            });
+        }
         for m in &markers {
             if m.marker >= model.markers.len() || !(m.weight.is_finite() && m.weight >= 0.0) {
                 return Err(MsfeError::Invalid(format!(
