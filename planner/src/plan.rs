@@ -286,6 +286,11 @@ pub struct SafeDose {
     pub limiting: Option<Limiting>,
     /// Largest relative error of the surrogate's regional peaks against the confirming run.
     pub surrogate_error: Option<f64>,
+    /// The intensity where the limit is met, when the search crossed it: the dose itself for
+    /// a bounded one; for one at maximum, the intensity below which doses exceed the limit
+    /// (loading that falls as the intensity rises).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit_at: Option<f64>,
     /// Hashes of the evaluations the search used (the confirming one last).
     pub evaluations: Vec<String>,
 }

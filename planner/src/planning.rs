@@ -397,6 +397,7 @@ fn failed(t: &Template) -> Result<SafeDose> {
         margin: f64::NAN,
         limiting: None,
         surrogate_error: None,
+        limit_at: None,
         evaluations: Vec::new(),
     })
 }

@@ -224,6 +224,7 @@ mod tests {
             margin: 0.2,
             limiting: None,
             surrogate_error: None,
+            limit_at: None,
             evaluations: vec![e.hash.clone()],
         }
     }

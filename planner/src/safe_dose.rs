@@ -13,15 +13,22 @@
 //! g(x) = ρ_s(x) − (1 − s) = 0,    ρ_s(x) = max_k c_k · ρ_s,k(x)
 //! ```
 //!
-//! on the cheap evaluation ρ_s (knee stage plus [`crate::surrogate`], a closure of the caller)
-//! with Brent's method (argmin's `BrentRoot`, bracket [x_min, x_max], tolerance a fraction of
-//! the range). The direction in which x raises the loading is read from the ends:
+//! on the cheap evaluation ρ_s (knee stage plus [`crate::surrogate`], a closure of the caller).
+//! The dose is the *highest* intensity that keeps the margin, whichever way the loading runs
+//! with x (it may fall as x rises, or peak inside the range): ρ_s is first scanned at
+//! `scan_points` evenly spaced x from x_min to x_max, then
 //!
-//! * g ≤ 0 at both ends: `AtMaximum`, at the end with the larger ρ;
-//! * g > 0 at both ends: `Unsafe`, at the end with the smaller ρ;
-//! * otherwise the root is bracketed (`Bounded`), and the dose is the evaluated x with
-//!   g(x) ≤ 0 and the largest ρ — the most intense dose seen that keeps the margin, so the
-//!   answer is on the safe side of the root whichever side Brent's last iterate is on.
+//! * g ≤ 0 at x_max: `AtMaximum`, at x_max (the intensity's maximum); where a scanned point
+//!   below exceeds the margin, the highest such crossing is located by Brent's method and
+//!   reported as where the limit is met (`limit_at`: doses below it are unsafe);
+//! * g > 0 at every scanned point: `Unsafe`, at the scanned x with the smallest ρ;
+//! * otherwise `Bounded`: between the highest scanned x that keeps the margin and the next
+//!   one, Brent's method (argmin's `BrentRoot`, tolerance a fraction of the range) finds the
+//!   root, and the dose is the highest evaluated x there with g(x) ≤ 0, so the answer is on
+//!   the safe side of the root whichever side Brent's last iterate is on.
+//!
+//! A hump narrower than the scan's spacing can be missed; the confirming run below checks the
+//! chosen dose itself.
 //!
 //! # Confirmation
 //!
@@ -79,6 +86,11 @@ pub struct SafeDoseSettings {
     pub max_confirmations: usize,
     /// The parameter to search over, instead of the rule's choice.
     pub parameter: Option<String>,
+    /// Evenly spaced intensities at which the loading is scanned before the root search, the
+    /// range's ends included. Default 3 (the ends and the middle: a kneeplan choice, one
+    /// cheap evaluation more than the ends alone, which finds a peak inside the range or a
+    /// loading that falls as the intensity rises); bounds [2, 50].
+    pub scan_points: usize,
 }
 
 impl Default for SafeDoseSettings {
@@ -89,6 +101,7 @@ impl Default for SafeDoseSettings {
             max_iterations: 50,
             max_confirmations: 3,
             parameter: None,
+            scan_points: 3,
         }
     }
 }
@@ -122,6 +135,12 @@ impl SafeDoseSettings {
             return bad(
                 "max_iterations",
                 format!("expected 1 to 1000, found {}", self.max_iterations),
+            );
+        }
+        if !(2..=50).contains(&self.scan_points) {
+            return bad(
+                "scan_points",
+                format!("expected 2 to 50, found {}", self.scan_points),
             );
         }
         if !(1..=20).contains(&self.max_confirmations) {
@@ -177,6 +196,7 @@ pub fn excluded(template: &Template, base: &Dose) -> Result<SafeDose> {
         margin: 0.0,
         limiting: None,
         surrogate_error: None,
+        limit_at: None,
         evaluations: Vec::new(),
     })
 }
@@ -319,6 +339,7 @@ where
             margin: a.margin,
             limiting: a.limiting,
             surrogate_error: None,
+            limit_at: None,
             evaluations: vec![e.hash],
         });
     };
@@ -341,8 +362,10 @@ where
     let mut last: Option<Confirmed> = None;
     // (x, ρ_f) of the confirming runs that exceeded the margin.
     let mut misses: Vec<(f64, f64)> = Vec::new();
+    let mut limit_at = None;
     for _ in 0..settings.max_confirmations {
-        let (mut x, mut status) = search(&mut probe, lo, hi, settings)?;
+        let (mut x, mut status, limit) = search(&mut probe, lo, hi, settings)?;
+        limit_at = limit;
         // Corrections that stall near the last miss: the full model's own slope instead.
         if let (Some(xs), Some((last, _))) = (secant(&misses, target, lo, hi), misses.last()) {
             if (x - last).abs() < STALL * (hi - lo) {
@@ -417,6 +440,7 @@ where
             margin: a.margin,
             limiting: a.limiting,
             surrogate_error: err,
+            limit_at,
             evaluations,
         }
     };
@@ -462,34 +486,51 @@ fn secant(misses: &[(f64, f64)], target: f64, lo: f64, hi: f64) -> Option<f64> {
     (x != x2).then_some(x)
 }
 
-/// One search on the cheap evaluations with the current correction: (x, status).
+/// One search on the cheap evaluations with the current correction: (x, status, the
+/// intensity where the limit is met if the scan crossed it).
 fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
     probe: &mut Ratio<'_, F>,
     lo: f64,
     hi: f64,
     settings: &SafeDoseSettings,
-) -> Result<(f64, SafeStatus)> {
-    let g = |p: &Ratio<'_, F>, x: f64| -> Result<f64> { Ok(p.ratio(x)? - p.target) };
-    let (g_lo, g_hi) = (g(probe, lo)?, g(probe, hi)?);
-    let ratio_of = |p: &Ratio<'_, F>, x: f64| p.ratio_at(x).unwrap_or(f64::NAN);
-    if g_lo <= 0.0 && g_hi <= 0.0 {
-        let x = if ratio_of(probe, hi) >= ratio_of(probe, lo) {
-            hi
-        } else {
-            lo
-        };
-        return Ok((x, SafeStatus::AtMaximum));
+) -> Result<(f64, SafeStatus, Option<f64>)> {
+    let n = settings.scan_points.max(2);
+    let xs: Vec<f64> = (0..n)
+        .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+        .collect();
+    let mut g = Vec::with_capacity(n);
+    for &x in &xs {
+        g.push(probe.ratio(x)? - probe.target);
     }
-    if g_lo > 0.0 && g_hi > 0.0 {
-        let x = if ratio_of(probe, hi) < ratio_of(probe, lo) {
-            hi
-        } else {
-            lo
+    let safe = |k: usize| g[k] <= 0.0;
+    if safe(n - 1) {
+        // The highest crossing below, if any: doses under it exceed the margin.
+        let limit = match (0..n - 1).rev().find(|&k| !safe(k)) {
+            Some(k) => Some(root_between(probe, xs[k], xs[k + 1], settings, false)?),
+            None => None,
         };
-        return Ok((x, SafeStatus::Unsafe));
+        return Ok((hi, SafeStatus::AtMaximum, limit));
     }
-    let tol = settings.tolerance * (hi - lo);
-    let solver = BrentRoot::new(lo, hi, tol);
+    let Some(k) = (0..n).rev().find(|&k| safe(k)) else {
+        let best = (0..n).min_by(|&a, &b| g[a].total_cmp(&g[b])).unwrap_or(0);
+        return Ok((xs[best], SafeStatus::Unsafe, None));
+    };
+    let x = root_between(probe, xs[k], xs[k + 1], settings, true)?;
+    Ok((x, SafeStatus::Bounded, Some(x)))
+}
+
+/// Brent's root of g on [a, b], where g changes sign, as the evaluated x in [a, b] nearest the
+/// root on its safe side: the highest safe x when the safe end is a (`safe_below`), else the
+/// lowest.
+fn root_between<F: FnMut(&Dose) -> Result<Evaluation>>(
+    probe: &mut Ratio<'_, F>,
+    a: f64,
+    b: f64,
+    settings: &SafeDoseSettings,
+    safe_below: bool,
+) -> Result<f64> {
+    let tol = settings.tolerance * (b - a).abs().max(f64::MIN_POSITIVE);
+    let solver = BrentRoot::new(a, b, tol);
     let result = Executor::new(&*probe, solver)
         .configure(|s| s.max_iters(settings.max_iterations))
         .run();
@@ -498,25 +539,31 @@ fn search<F: FnMut(&Dose) -> Result<Evaluation>>(
     }
     if let Err(e) = result {
         return Err(PlannerError::Optimisation {
-            what: "safe dose: Brent root search".into(),
+            what: format!("safe dose: Brent root search on [{a}, {b}]"),
             status: e.to_string(),
         });
     }
     let target = probe.target;
-    let best = probe
+    let safe: Vec<f64> = probe
         .probes
         .borrow()
         .iter()
         .map(|p| (p.x, probe.corrected(&p.ratios)))
-        .filter(|(x, r)| *x >= lo && *x <= hi && r - target <= 0.0)
-        .max_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(x, _)| x);
-    match best {
-        Some(x) => Ok((x, SafeStatus::Bounded)),
-        None => Err(PlannerError::Optimisation {
-            what: "safe dose: Brent root search".into(),
+        .filter(|(x, r)| *x >= a.min(b) && *x <= a.max(b) && r - target <= 0.0)
+        .map(|(x, _)| x)
+        .collect();
+    let pick = if safe_below {
+        safe.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    } else {
+        safe.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    if pick.is_finite() {
+        Ok(pick)
+    } else {
+        Err(PlannerError::Optimisation {
+            what: format!("safe dose: Brent root search on [{a}, {b}]"),
             status: "no evaluated dose keeps the margin".into(),
-        }),
+        })
     }
 }
 
@@ -842,24 +889,76 @@ used_for = "test"
         assert!(s.margin < 0.0);
     }
 
-    #[test]
-    fn decreasing_intensity_is_searched_from_the_other_end() {
-        // Loading falls with x (a longer duration, say): ρ = 1.3 − 0.008 x is 0.9 at x = 50.
-        let t = load_template();
-        let l = limits();
-        let f = |d: &Dose| {
-            let x = d["load_kg"];
+    /// A template whose loading is ρ(x) = `rho(x)` in one region, through both closures.
+    fn shaped(rho: fn(f64) -> f64) -> impl Fn(&Dose) -> Result<Evaluation> + Copy {
+        move |d: &Dose| {
             let mut e = eval_at(d, 1.0);
             e.regions
                 .get_mut("tibial_medial_central")
                 .unwrap()
-                .insert("max_shear_strain".into(), 0.32 * (1.3 - 0.008 * x));
+                .insert("max_shear_strain".into(), 0.32 * rho(d["load_kg"]));
             Ok(e)
-        };
-        let s = safe_dose(&t, &Dose::new(), &l, &SafeDoseSettings::default(), f, f).unwrap();
+        }
+    }
+
+    #[test]
+    fn loading_that_falls_with_intensity_is_safe_at_the_maximum_above_its_limit() {
+        // ρ = 1.3 − 0.008 x falls through 0.9 at x = 50: every dose above is safe, so the
+        // highest safe intensity is the range's maximum, and the limit is met at 50.
+        let f = shaped(|x| 1.3 - 0.008 * x);
+        let s = safe_dose(
+            &load_template(),
+            &Dose::new(),
+            &limits(),
+            &SafeDoseSettings::default(),
+            f,
+            f,
+        )
+        .unwrap();
+        assert_eq!(s.status, SafeStatus::AtMaximum);
+        assert!((s.dose["load_kg"] - 100.0).abs() < 1e-9, "{:?}", s.dose);
+        let at = s.limit_at.unwrap();
+        // Brent's tolerance is 1e-3 of the bracket [50, 100]: the safe side within 0.05.
+        assert!((50.0..50.06).contains(&at), "{at}");
+    }
+
+    #[test]
+    fn a_peak_inside_the_range_is_found_and_the_highest_safe_side_kept() {
+        // ρ = 0.5 + 0.6 sin(πx/100) peaks at 1.1 at x = 50, above 0.9 between 21.6 and 78.4;
+        // both ends are safe. The highest safe intensity is the maximum, the limit met at 78.4.
+        let f = shaped(|x| 0.5 + 0.6 * (std::f64::consts::PI * x / 100.0).sin());
+        let s = safe_dose(
+            &load_template(),
+            &Dose::new(),
+            &limits(),
+            &SafeDoseSettings::default(),
+            f,
+            f,
+        )
+        .unwrap();
+        assert_eq!(s.status, SafeStatus::AtMaximum);
+        assert!((s.dose["load_kg"] - 100.0).abs() < 1e-9);
+        let root = 100.0 - 100.0 / std::f64::consts::PI * (0.4f64 / 0.6).asin();
+        let at = s.limit_at.unwrap();
+        assert!(at >= root - 1e-9 && at < root + 0.05, "{at} vs {root}");
+
+        // Unsafe at both ends, safe in the middle (ρ = 1.2 − 0.02 x + 0.0002 x², 0.7 at 50):
+        // bounded at the upper root, 81.62, not "unsafe".
+        let f = shaped(|x| 1.2 - 0.02 * x + 0.0002 * x * x);
+        let s = safe_dose(
+            &load_template(),
+            &Dose::new(),
+            &limits(),
+            &SafeDoseSettings::default(),
+            f,
+            f,
+        )
+        .unwrap();
         assert_eq!(s.status, SafeStatus::Bounded);
+        let root = (0.02 + (0.0004f64 - 4.0 * 0.0002 * 0.3).sqrt()) / 0.0004;
         let x = s.dose["load_kg"];
-        assert!((50.0..50.1).contains(&x), "{x}");
+        assert!(x <= root + 1e-9 && x > root - 0.05, "{x} vs {root}");
+        assert_eq!(s.limit_at, Some(x));
     }
 
     #[test]
@@ -904,6 +1003,12 @@ used_for = "test"
         )
         .unwrap_err();
         assert!(e.to_string().contains("parameter"), "{e}");
+        let bad = SafeDoseSettings {
+            scan_points: 1,
+            ..Default::default()
+        };
+        let e = bad.validate("s").unwrap_err();
+        assert!(e.to_string().contains("scan_points"), "{e}");
         let x = excluded(&t, &Dose::new()).unwrap();
         assert_eq!(x.status, SafeStatus::Excluded);
     }

@@ -255,6 +255,7 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
                 upper,
             }),
             surrogate_error: Some(0.04 + 0.02 * noise(seed)),
+            limit_at: None,
             evaluations: vec![search.hash.clone(), confirm.hash.clone()],
         });
         let stimulus = 0.5 + noise(seed + 11);

@@ -579,11 +579,19 @@ fn safe_section(doc: &mut Doc, plan: &PlanOutput) {
     if plan.safe_doses.is_empty() {
         doc.note("No safe-dose search was run.");
     } else {
+        doc.note(
+            "Each dose is the highest intensity of the searched parameter that keeps every \
+             limit's margin; \"at maximum\" is the parameter's largest value. \"Limit met at\" \
+             is where the loading crosses the margin: for a bounded dose the dose itself, for \
+             one at maximum the intensity below which doses exceed it (loading that falls as \
+             the intensity rises).",
+        );
         let mut t = Table::new([
             "exercise",
             "dose",
             "searched",
             "status",
+            "limit met at",
             "limiting region",
             "metric",
             "peak",
@@ -603,6 +611,7 @@ fn safe_section(doc: &mut Doc, plan: &PlanOutput) {
                 Cell::text(fmt_dose(&s.dose)),
                 Cell::text(s.parameter.clone().unwrap_or_else(|| "—".into())),
                 Cell::Badge(w.to_string(), c),
+                Cell::Num(s.limit_at.unwrap_or(f64::NAN)),
                 Cell::Text(region),
                 Cell::Text(metric),
                 Cell::Num(peak),
