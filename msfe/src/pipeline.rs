@@ -33,7 +33,7 @@ use crate::knee::equilibrium::{Equilibrium, EquilibriumSettings};
 use crate::knee::model::{poses, KneeModel, PairState};
 use crate::knee::simulate::{map_forces, run, start_values, Simulation};
 use crate::knee::smith_2018::EvalOptions;
-use crate::ms::model::{Actuator, ActuatorKind, BodyId, CoordId, Model, MotionType};
+use crate::ms::model::{Actuator, ActuatorKind, BodyId, CoordId, Model};
 use crate::ms::motion::{AccelerationMethod, Motion, MotionSettings};
 use crate::ms::sartori_2014::{hybrid, Drive, EmgInput, HybridSettings, MuscleTracking};
 use crate::ms::static_optimization::{FrameStatus, SoFrame, SoSettings};
@@ -211,7 +211,7 @@ pub fn complete_kinematics(model: &Model, kinematics: &Table) -> Table {
     let n = t.nrows();
     for c in &model.coordinates {
         if t.column_index(&c.name).is_none() {
-            let v = if t.in_degrees && c.motion_type != MotionType::Translational {
+            let v = if t.in_degrees && c.motion_type.in_degrees_in_files() {
                 c.default_value.to_degrees()
             } else {
                 c.default_value

@@ -25,10 +25,9 @@
 //! forces) lands within 0.08° (hip flexion), 0.09° (knee flexion) and 0.38° (ankle flexion)
 //! RMSE of the file.
 //!
-//! Solved at every second frame (100 Hz), to keep the test within seconds: on this
-//! 52-coordinate model nearly every frame runs to the solver's 200-iteration limit (about
-//! 25 ms a frame; pro_sup_l/r, seen only through one wrist marker, creep along a direction
-//! the cost hardly changes in, within 5e-4 rad of where 5000 iterations end). At all 473
+//! Solved at every second frame (100 Hz), to keep the test within a second (pro_sup_l/r,
+//! seen only through one wrist marker, make a direction the cost hardly changes in; the
+//! solver's relative cost tolerance stops the creep there). At all 473
 //! frames the RMSEs are 0.076° (hip flexion), 0.124° (knee flexion) and 0.628° (ankle
 //! flexion).
 

@@ -201,6 +201,24 @@ fn finite3(f: &XmlFile, n: Node, tag: &str) -> Result<[f64; 3]> {
     }
 }
 
+/// Whether transform axis `a` maps its coordinate through a `LinearFunction` of slope ±1.
+fn unit_linear(f: &XmlFile, a: Node) -> bool {
+    let fun = elements(a)
+        .find(|c| FUNCTION_TAGS.contains(&c.tag_name().name()))
+        .or_else(|| {
+            child(a, "function")
+                .and_then(|w| elements(w).find(|c| FUNCTION_TAGS.contains(&c.tag_name().name())))
+        });
+    match fun {
+        Some(n) if n.tag_name().name() == "LinearFunction" => f
+            .text(n, "coefficients")
+            .and_then(|c| c.split_whitespace().next())
+            .and_then(xml::parse_real)
+            .is_some_and(|slope| (slope.abs() - 1.0).abs() < 1e-12),
+        _ => false,
+    }
+}
+
 fn disabled(f: &XmlFile, n: Node) -> Result<bool> {
     Ok(f.bool_or(n, "isDisabled", false)? || !f.bool_or(n, "appliesForce", true)?)
 }
@@ -755,7 +773,13 @@ impl<'f, 'a> Reader<'f, 'a> {
         .iter()
         .enumerate()
         {
+            // OpenSim's rule: a coordinate is rotational (translational) where a rotation
+            // (translation) axis takes it through a linear function of unit slope; one that
+            // only drives axes through other functions is coupled.
             if let Some(a) = axis_node(nm) {
+                if !unit_linear(f, a) {
+                    continue;
+                }
                 for c in f.text(a, "coordinates").unwrap_or("").split_whitespace() {
                     motion_of.entry(c.to_string()).or_insert(if k < 3 {
                         MotionType::Rotational

@@ -11,7 +11,7 @@ use super::equilibrium::{
 };
 use crate::io::external_loads::ExternalLoads;
 use crate::io::sto::{interp_linear, Table};
-use crate::ms::model::{ActuatorKind, BodyId, CoordId, Model, MotionType};
+use crate::ms::model::{ActuatorKind, BodyId, CoordId, Model};
 use crate::ms::motion::Motion;
 use crate::ms::tools::external_loads_at;
 use crate::{MsfeError, Result};
@@ -438,10 +438,13 @@ pub fn coordinate_table(model: &Model, coords: &[CoordId], sim: &Simulation) -> 
             .iter()
             .map(|c| {
                 let v = f.q[c.index()];
-                if model.coordinates[c.index()].motion_type == MotionType::Translational {
-                    v
-                } else {
+                if model.coordinates[c.index()]
+                    .motion_type
+                    .in_degrees_in_files()
+                {
                     v.to_degrees()
+                } else {
+                    v
                 }
             })
             .collect();

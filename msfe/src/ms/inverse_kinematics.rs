@@ -45,6 +45,12 @@ pub struct IkSettings {
     /// marker noise (a 1e-6 rad change moves a marker 1 m away by 1 µm); on Gait2354 walking
     /// 1e-9 changes no coordinate by more than 1e-5°. Bounds (0, ∞).
     pub step_tolerance: f64,
+    /// Relative decrease of the cost below which an iteration has converged [-]. Default
+    /// 1e-7: a direction the markers barely see (forearm pronation under one wrist marker on
+    /// COMAK's Lenhart model) otherwise creeps across its range for hundreds of iterations,
+    /// each lowering the cost by 1e-6 to 1e-7 of itself; stopping there changes the right
+    /// leg's angles by under 0.01° and Gait2354's coordinates by under 1e-5°. Bounds [0, 1).
+    pub cost_tolerance: f64,
     /// Iterations per frame before the frame is reported unconverged. Default 200.
     pub max_iterations: usize,
 }
@@ -53,6 +59,7 @@ impl Default for IkSettings {
     fn default() -> Self {
         IkSettings {
             step_tolerance: 1e-6,
+            cost_tolerance: 1e-7,
             max_iterations: 200,
         }
     }
@@ -145,6 +152,14 @@ impl<'m> InverseKinematics<'m> {
                 parameter: "step_tolerance",
                 value: settings.step_tolerance,
                 expected: "finite and > 0 [rad or m]".into(),
+            });
+        }
+        if !(0.0..1.0).contains(&settings.cost_tolerance) {
+            return Err(MsfeError::InvalidParameter {
+                component: "inverse kinematics".into(),
+                parameter: "cost_tolerance",
+                value: settings.cost_tolerance,
+                expected: "a fraction in [0, 1)".into(),
             });
         }
         for m in &markers {
@@ -438,7 +453,7 @@ impl<'m> InverseKinematics<'m> {
             let grad = jac.tr_mul(&rv);
             let jtj = jac.tr_mul(&jac);
             // Coordinates at a bound that the gradient pushes outwards are held this step.
-            let held: Vec<bool> = vars
+            let mut held: Vec<bool> = vars
                 .iter()
                 .enumerate()
                 .map(|(k, &c)| {
@@ -468,6 +483,21 @@ impl<'m> InverseKinematics<'m> {
                     lambda *= 10.0;
                     continue;
                 };
+                // A coordinate at a bound that this step would push out is held and the step
+                // solved again: clamping it afterwards would spoil the other coordinates' step.
+                let mut again = false;
+                for (k, &c) in vars.iter().enumerate() {
+                    if !held[k]
+                        && ((q[c] <= self.lower[c] && step[k] < 0.0)
+                            || (q[c] >= self.upper[c] && step[k] > 0.0))
+                    {
+                        held[k] = true;
+                        again = true;
+                    }
+                }
+                if again {
+                    continue;
+                }
                 trial.copy_from_slice(q);
                 let mut biggest: f64 = 0.0;
                 for (k, &c) in vars.iter().enumerate() {
@@ -484,7 +514,7 @@ impl<'m> InverseKinematics<'m> {
                     q.copy_from_slice(&trial);
                     r = rt;
                     let small = biggest < self.settings.step_tolerance
-                        || cost - ct <= 1e-15 * cost.max(f64::MIN_POSITIVE);
+                        || cost - ct <= self.settings.cost_tolerance * cost.max(f64::MIN_POSITIVE);
                     cost = ct;
                     lambda = (lambda / 3.0).max(1e-12);
                     accepted = true;

@@ -61,6 +61,15 @@ pub enum MotionType {
     Coupled,
 }
 
+impl MotionType {
+    /// Whether storage files with `inDegrees=yes` hold this coordinate in degrees: OpenSim
+    /// converts rotational coordinates only; translational and coupled ones are written as
+    /// they are (metres, radians).
+    pub fn in_degrees_in_files(self) -> bool {
+        self == MotionType::Rotational
+    }
+}
+
 /// A generalized coordinate.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Coordinate {

@@ -16,7 +16,7 @@
 
 use crate::io::sto::Table;
 use crate::ms::filter::{lowpass_iir, pad_odd};
-use crate::ms::model::{Model, MotionType};
+use crate::ms::model::Model;
 use crate::ms::spline::NaturalSpline;
 use crate::{MsfeError, Result};
 
@@ -88,12 +88,11 @@ impl Motion {
             let coord = &model.coordinates[c];
             match column_for(table, model, c) {
                 Some(i) => {
-                    let scale =
-                        if table.in_degrees && coord.motion_type != MotionType::Translational {
-                            std::f64::consts::PI / 180.0
-                        } else {
-                            1.0
-                        };
+                    let scale = if table.in_degrees && coord.motion_type.in_degrees_in_files() {
+                        std::f64::consts::PI / 180.0
+                    } else {
+                        1.0
+                    };
                     cols.push(table.columns[i].iter().map(|v| v * scale).collect());
                 }
                 None if coord.locked || model.is_dependent(crate::ms::model::CoordId(c as u32)) => {

@@ -33,6 +33,7 @@ use crate::io::markers::read_markers;
 use crate::io::osim::{parse_osim, read_marker_set};
 use crate::io::osim_edit::{self, ScaleSpec};
 use crate::io::setup::{ScaleSetup, ScalingStep};
+use crate::io::sto::read_sto;
 use crate::io::trc::MarkerTrajectories;
 use crate::io::xml;
 use crate::{MsfeError, Result};
@@ -105,8 +106,14 @@ fn mean_distance(data: &MarkerTrajectories, a: &str, b: &str, t0: f64, t1: f64) 
 }
 
 /// The frames of `data` within [t0, t1] averaged into one frame at t0 (a marker unseen in
-/// every frame stays unseen).
-fn averaged(data: &MarkerTrajectories, t0: f64, t1: f64) -> Result<MarkerTrajectories> {
+/// every frame stays unseen). With `max_movement` > 0 [m], a marker that moves farther than
+/// that from where it is first seen is refused (OpenSim's `max_marker_movement`).
+fn averaged(
+    data: &MarkerTrajectories,
+    t0: f64,
+    t1: f64,
+    max_movement: f64,
+) -> Result<MarkerTrajectories> {
     let rows: Vec<usize> = (0..data.time.len())
         .filter(|&r| data.time[r] >= t0 - 1e-9 && data.time[r] <= t1 + 1e-9)
         .collect();
@@ -126,6 +133,18 @@ fn averaged(data: &MarkerTrajectories, t0: f64, t1: f64) -> Result<MarkerTraject
     let mut frame = Vec::with_capacity(data.markers.len());
     for m in 0..data.markers.len() {
         let seen: Vec<Vector3<f64>> = rows.iter().filter_map(|&r| data.positions[r][m]).collect();
+        if max_movement > 0.0 {
+            if let Some(first) = seen.first() {
+                let moved = seen.iter().map(|p| (p - first).norm()).fold(0.0, f64::max);
+                if moved > max_movement {
+                    return Err(MsfeError::Invalid(format!(
+                        "{}: marker '{}' moves {moved:.4} m within [{t0}, {t1}] s, more than the static trial's max_marker_movement {max_movement} m",
+                        data.path.display(),
+                        data.markers[m]
+                    )));
+                }
+            }
+        }
         frame.push(if seen.is_empty() {
             None
         } else {
@@ -316,13 +335,19 @@ pub fn scale(setup: &ScaleSetup) -> Result<ScaleOutcome> {
         None => None,
         Some(p) => {
             let data = read_markers(&p.marker_file)?;
-            let pose = averaged(&data, p.time_range[0], p.time_range[1])?;
+            let pose = averaged(
+                &data,
+                p.time_range[0],
+                p.time_range[1],
+                p.max_marker_movement,
+            )?;
+            let coordinates = p.coordinate_file.as_deref().map(read_sto).transpose()?;
             let m = &scaled.model;
             let run = inverse_kinematics(
                 m,
                 &pose,
                 &p.tasks,
-                None,
+                coordinates.as_ref(),
                 (f64::NEG_INFINITY, f64::INFINITY),
                 IkSettings::default(),
             )?;

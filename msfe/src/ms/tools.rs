@@ -520,9 +520,10 @@ impl IkRun {
         let mut row = vec![0.0; model.nq()];
         for (time, f) in self.time.iter().zip(&self.frames) {
             for (k, c) in model.coordinates.iter().enumerate() {
-                row[k] = match c.motion_type {
-                    MotionType::Translational => f.q[k],
-                    _ => f.q[k].to_degrees(),
+                row[k] = if c.motion_type.in_degrees_in_files() {
+                    f.q[k].to_degrees()
+                } else {
+                    f.q[k]
                 };
             }
             t.push_row(*time, &row);
@@ -635,7 +636,7 @@ pub fn inverse_kinematics(
                         name: t.name.clone(),
                         context: " (an IK coordinate task from_file)".into(),
                     })?;
-                let deg = table.in_degrees && c.motion_type != MotionType::Translational;
+                let deg = table.in_degrees && c.motion_type.in_degrees_in_files();
                 Ok((table, col, deg))
             }
         };
