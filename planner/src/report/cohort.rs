@@ -325,11 +325,11 @@ pub fn cohort_html(plans: &[PlanOutput]) -> String {
             t.row(vec![
                 Cell::text(ex.as_str()),
                 Cell::Badge(format!("{safe} of {}", plans.len()), class),
-                Cell::Num(c[0] as f64),
-                Cell::Num(c[1] as f64),
-                Cell::Num(c[2] as f64),
-                Cell::Num(c[3] as f64),
-                Cell::Num(c[4] as f64),
+                Cell::Int(c[0] as u64),
+                Cell::Int(c[1] as u64),
+                Cell::Int(c[2] as u64),
+                Cell::Int(c[3] as u64),
+                Cell::Int(c[4] as u64),
                 Cell::Num(summary(&ranks).map_or(f64::NAN, |s| s.median)),
                 Cell::Text(unsafe_for.join(", ")),
             ]);

@@ -29,6 +29,8 @@ pub enum Cell {
     Text(String),
     /// A number, right-aligned, "—" when not finite.
     Num(f64),
+    /// A count, right-aligned, without decimals.
+    Int(u64),
     /// Monospaced text.
     Code(String),
     /// A coloured badge: text and one of the classes `ok max warn bad off`.
@@ -156,6 +158,7 @@ impl Doc {
                 let _ = match cell {
                     Cell::Text(s) => write!(self.out, "<td>{}</td>", escape(s)),
                     Cell::Num(x) => write!(self.out, "<td class=\"n\">{}</td>", fmt_num(*x)),
+                    Cell::Int(n) => write!(self.out, "<td class=\"n\">{n}</td>"),
                     Cell::Code(s) => write!(self.out, "<td><code>{}</code></td>", escape(s)),
                     Cell::Badge(s, class) => write!(
                         self.out,

@@ -228,7 +228,7 @@ fn lab_session(doc: &mut Doc, s: &crate::session::SessionSummary) {
         t.row(vec![
             Cell::text(tr.name.as_str()),
             Cell::text(tr.exercise.as_deref().unwrap_or("—")),
-            Cell::Num(tr.frames as f64),
+            Cell::Int(tr.frames as u64),
             Cell::Num(tr.marker_rms_mean_mm),
             Cell::Num(tr.marker_rms_max_mm),
             ratio(tr.residual_force_ratio, 0.05),
@@ -262,7 +262,7 @@ fn ranking_section(doc: &mut Doc, plan: &PlanOutput, ranked: &[&crate::plan::Ran
                 })
                 .unwrap_or_else(|| Cell::text("—"));
             t.row(vec![
-                Cell::Num(r.rank as f64),
+                Cell::Int(r.rank as u64),
                 Cell::text(r.exercise.as_str()),
                 Cell::text(fmt_dose(&r.dose)),
                 status,
@@ -509,7 +509,7 @@ fn routine_section(doc: &mut Doc, plan: &PlanOutput) {
             t.row(vec![
                 Cell::text(i.exercise.as_str()),
                 Cell::text(fmt_dose(&i.dose)),
-                Cell::Num(i.repetitions as f64),
+                Cell::Int(i.repetitions as u64),
                 Cell::Num(i.minutes),
                 Cell::text(if i.daily_activity {
                     "daily activity"
@@ -618,7 +618,7 @@ fn safe_section(doc: &mut Doc, plan: &PlanOutput) {
                 Cell::Num(upper),
                 Cell::Num(s.margin),
                 Cell::Num(s.surrogate_error.unwrap_or(f64::NAN)),
-                Cell::Num(s.evaluations.len() as f64),
+                Cell::Int(s.evaluations.len() as u64),
             ]);
         }
         doc.table(&t);
@@ -699,15 +699,15 @@ fn diagnostics_section(doc: &mut Doc, plan: &PlanOutput) {
                 Tissue::Surrogate => "surrogate",
                 Tissue::KneeOnly => "knee only",
             }),
-            Cell::Num(d.ms_frames as f64),
+            Cell::Int(d.ms_frames as u64),
             failed(d.ms_failed_times_s.len()),
             Cell::Num(d.ms_max_residual_nm),
-            Cell::Num(d.knee_frames as f64),
+            Cell::Int(d.knee_frames as u64),
             failed(d.knee_failed_times_s.len()),
             Cell::Num(d.knee_max_residual),
-            Cell::Num(d.fe_steps as f64),
-            Cell::Num(d.fe_cuts as f64),
-            Cell::Num(d.fe_dofs as f64),
+            Cell::Int(d.fe_steps as u64),
+            Cell::Int(d.fe_cuts as u64),
+            Cell::Int(d.fe_dofs as u64),
         ];
         row.extend(
             stages
@@ -851,6 +851,19 @@ mod tests {
             .nth(1)
             .and_then(|n| n.text());
         assert_eq!(cell, Some(first.exercise.as_str()));
+        // Counts print as integers: the first rank is "1", not "1.00".
+        let rank = ranking
+            .descendants()
+            .filter(|n| n.has_tag_name("td"))
+            .next()
+            .and_then(|n| n.text());
+        assert_eq!(rank, Some("1"));
+        // The lab session of subject 1: its trial, and a residual beyond Hicks's bound flagged.
+        assert!(html.contains("From the lab session") && html.contains("lab/&lt;s&amp;1&gt;"));
+        assert!(
+            html.contains("<span class=\"b warn\">0.200</span>"),
+            "residual badge"
+        );
         for needle in [
             "tibial_medial_central (ICRS grade 2)",
             "openknee_du02",

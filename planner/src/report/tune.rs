@@ -243,8 +243,8 @@ pub fn tune_html(sweep: &TuneSweep) -> String {
         t.row(vec![
             Cell::Num(s.limit),
             Cell::Text(first),
-            Cell::Num(safe_n as f64),
-            Cell::Num(unsafe_n as f64),
+            Cell::Int(safe_n as u64),
+            Cell::Int(unsafe_n as u64),
             Cell::Num(s.routine.total_minutes),
             Cell::Num(s.routine.stimulus),
             Cell::text(s.routine.status.as_str()),
