@@ -854,8 +854,7 @@ mod tests {
         // Counts print as integers: the first rank is "1", not "1.00".
         let rank = ranking
             .descendants()
-            .filter(|n| n.has_tag_name("td"))
-            .next()
+            .find(|n| n.has_tag_name("td"))
             .and_then(|n| n.text());
         assert_eq!(rank, Some("1"));
         // The lab session of subject 1: its trial, and a residual beyond Hicks's bound flagged.
