@@ -231,6 +231,12 @@ pub fn plan(inputs: &PlanInputs<'_>, progress: Progress<'_>) -> Result<PlanOutpu
     }
     timings.insert("default_doses".to_string(), started.elapsed().as_secs_f64());
     let fe: Vec<Evaluation> = default_eval.values().cloned().collect();
+    if fe.is_empty() {
+        return Err(PlannerError::Invalid(format!(
+            "no template could be evaluated at its default dose: {}",
+            notes.join("; ")
+        )));
+    }
     let surrogate = Surrogate::fit(&fe)?;
 
     // 2. The safe dose of every template.
