@@ -31,7 +31,8 @@ use crate::ms::muscle::{MuscleParams, OPENSIM_CLASSES};
 use crate::ms::wrap::{Quadrant, WrapGeometry, WrapMethod, WrapObject};
 use crate::{MsfeError, Result};
 
-const FUNCTION_TAGS: &[&str] = &[
+/// The function elements an `.osim` may hold.
+pub(crate) const FUNCTION_TAGS: &[&str] = &[
     "Constant",
     "LinearFunction",
     "SimmSpline",
@@ -201,15 +202,18 @@ fn finite3(f: &XmlFile, n: Node, tag: &str) -> Result<[f64; 3]> {
     }
 }
 
+/// The function element of a transform axis or a `<..._location>`: a direct child with a
+/// function tag, or the one inside a `<function>` child (3.x).
+pub(crate) fn function_node<'a, 'b>(n: Node<'a, 'b>) -> Option<Node<'a, 'b>> {
+    let is_function = |c: &Node| FUNCTION_TAGS.contains(&c.tag_name().name());
+    elements(n)
+        .find(is_function)
+        .or_else(|| child(n, "function").and_then(|w| elements(w).find(is_function)))
+}
+
 /// Whether transform axis `a` maps its coordinate through a `LinearFunction` of slope ±1.
 fn unit_linear(f: &XmlFile, a: Node) -> bool {
-    let fun = elements(a)
-        .find(|c| FUNCTION_TAGS.contains(&c.tag_name().name()))
-        .or_else(|| {
-            child(a, "function")
-                .and_then(|w| elements(w).find(|c| FUNCTION_TAGS.contains(&c.tag_name().name())))
-        });
-    match fun {
+    match function_node(a) {
         Some(n) if n.tag_name().name() == "LinearFunction" => f
             .text(n, "coefficients")
             .and_then(|c| c.split_whitespace().next())

@@ -27,21 +27,10 @@ use std::path::Path;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use roxmltree::{Document, Node};
 
+use super::osim::function_node;
 use super::xml::{self, child, elements, path_leaf, XmlFile};
 use crate::ms::model::{Marker, Model};
 use crate::{MsfeError, Result};
-
-const FUNCTIONS: &[&str] = &[
-    "Constant",
-    "LinearFunction",
-    "SimmSpline",
-    "NaturalCubicSpline",
-    "PiecewiseLinearFunction",
-    "MultiplierFunction",
-    "PolynomialFunction",
-    "GCVSpline",
-    "PiecewiseConstantFunction",
-];
 
 /// Replacements of byte ranges of one document, applied together.
 struct Edits<'a> {
@@ -290,7 +279,7 @@ pub fn scale(path: &Path, text: &str, model: &Model, spec: &ScaleSpec) -> Result
                         .enumerate()
                     {
                         if let Some(c) = child(n, t) {
-                            if let Some(fun) = function_in(c) {
+                            if let Some(fun) = function_node(c) {
                                 multiply(&mut e, &f, fun, s[k])?;
                             }
                         }
@@ -341,7 +330,7 @@ pub fn scale(path: &Path, text: &str, model: &Model, spec: &ScaleSpec) -> Result
                 let axis = Vector3::from(f.arr_or(n, "axis", [1.0, 0.0, 0.0])?);
                 let k = axis.dot(&s_of(parent));
                 if (k - 1.0).abs() > 0.0 {
-                    if let Some(fun) = function_in(n) {
+                    if let Some(fun) = function_node(n) {
                         multiply(&mut e, &f, fun, k)?;
                     }
                 }
@@ -370,17 +359,6 @@ fn joint_parent<'b>(
         .text(joint, "socket_parent_frame")
         .or_else(|| f.text(joint, "parent_body"))?;
     Some(body_of(frames, p))
-}
-
-/// The function element of a transform axis or a `<..._location>`: a direct child with a
-/// function tag, or the one inside a `<function>` child (3.x).
-fn function_in<'a, 'b>(n: Node<'a, 'b>) -> Option<Node<'a, 'b>> {
-    elements(n)
-        .find(|c| FUNCTIONS.contains(&c.tag_name().name()))
-        .or_else(|| {
-            child(n, "function")
-                .and_then(|w| elements(w).find(|c| FUNCTIONS.contains(&c.tag_name().name())))
-        })
 }
 
 /// Multiplies a function by k: a constant's value, a multiplier's scale, or a new
