@@ -22,6 +22,7 @@ pub mod generic_model;
 pub mod import;
 pub mod instantiate;
 pub mod library;
+pub mod muscle_names;
 pub mod subject;
 pub mod template;
 

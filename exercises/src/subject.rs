@@ -27,7 +27,8 @@
 //! emg = "walk1_emg.sto"               # optional: .sto, .mot or .csv envelopes
 //!
 //! model = "subject.osim"              # optional OpenSim model
-//! calibration = "calibrated.toml"     # optional: `kneeplan ms calibrate` output
+//! calibration = "calibrated.toml"     # optional: `kneeplan ms calibrate` output (or a CEINMS
+//!                                     # calibrated subject XML, with `model`): drives the plan
 //!
 //! [plan]
 //! time_budget_min_per_day = 30        # (0, 600]

@@ -109,6 +109,9 @@ pub struct SubjectModels {
     pub key: String,
     /// What building the models noted (kept muscle points, scale factors).
     pub notes: Vec<String>,
+    /// The subject's EMG calibration, as carried onto `ms_model` (keyed through the bytes
+    /// given to [`SubjectModels::new`]).
+    pub calibration: Option<crate::calibration::CalibrationSummary>,
 }
 
 /// Hex SHA-256 of `parts`, each length-prefixed.
@@ -166,6 +169,7 @@ impl SubjectModels {
             material,
             key,
             notes,
+            calibration: None,
         })
     }
 }

@@ -3,6 +3,7 @@
 //! flow step 8). The `kneeplan` binary is built on it.
 
 pub mod cache;
+pub mod calibration;
 pub mod cohort;
 pub mod error;
 pub mod evaluate;

@@ -881,12 +881,7 @@ fn atlas_cmd(verb: AtlasVerb) -> Result<ExitCode> {
 fn load_subject(path: &Path) -> Result<msfe::ms::emg_assisted::EmgSubject> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut s: msfe::ms::emg_assisted::EmgSubject = toml::from_str(&text)
-        .with_context(|| format!("{}: not a kneeplan subject", path.display()))?;
-    if s.model_file.is_relative() {
-        s.model_file = path.parent().unwrap_or(Path::new(".")).join(&s.model_file);
-    }
-    Ok(s)
+    Ok(planner::calibration::read_calibrated_subject(path, &text)?)
 }
 
 fn tracking_json(trial: &emg::PreparedTrial, run: &emg::MuscleRun) -> serde_json::Value {

@@ -387,4 +387,7 @@ pub struct PlanOutput {
     /// The lab session the plan started from (`plan --session`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub session: Option<crate::session::SessionSummary>,
+    /// The subject's EMG calibration as the plan's muscle stage took it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<crate::calibration::CalibrationSummary>,
 }

@@ -309,6 +309,7 @@ pub fn plan(inputs: &PlanInputs<'_>, progress: Progress<'_>) -> Result<PlanOutpu
         timings_s: timings,
         notes,
         session: None,
+        calibration: inputs.models.calibration.clone(),
     })
 }
 

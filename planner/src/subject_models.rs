@@ -4,7 +4,8 @@
 //!
 //! * Musculoskeletal model: kneeplan's generic lower-limb model scaled to the subject's height
 //!   and mass. The knee chain takes muscle forces by name, so a subject's own `.osim` (whose
-//!   muscles are named otherwise) serves its measured trials only (this is noted in the plan).
+//!   muscles are named otherwise) serves its measured trials only (this is noted in the plan);
+//!   a subject's EMG calibration is carried onto the generic muscles ([`crate::calibration`]).
 //! * Knee model: the generic model's JAM-style variant with the atlas knee's cartilage,
 //!   ligaments and muscle points ([`exercises::generic_knee`]).
 
@@ -172,7 +173,25 @@ pub fn subject_models(
             p.display()
         ));
     }
-    let ms_model = exercises::generic_model::scaled(subject.height_m, subject.mass_kg)?;
+    let mut ms_model = exercises::generic_model::scaled(subject.height_m, subject.mass_kg)?;
+    let calibration = match &subject.calibration {
+        Some(p) => {
+            let c = crate::calibration::read_calibration(p, subject.model.as_deref())?;
+            let summary = crate::calibration::apply(&mut ms_model, &c)?;
+            notes.push(format!(
+                "{}: the EMG calibration's muscle parameters are carried onto the generic model ({} muscles{})",
+                p.display(),
+                summary.muscles.len(),
+                if summary.not_carried.is_empty() {
+                    String::new()
+                } else {
+                    format!("; without a counterpart: {}", summary.not_carried.join(", "))
+                }
+            ));
+            Some((c.bytes, summary))
+        }
+        None => None,
+    };
     let default_knee = parametric_knee(
         &atlas::parametric::ParametricKnee::embedded()?,
         subject.side,
@@ -202,15 +221,20 @@ pub fn subject_models(
             knee_notes.muscles_kept.join(", ")
         ));
     }
-    SubjectModels::new(
+    let (calibration_bytes, calibration) = calibration.unzip();
+    let mut model_bytes: Vec<&[u8]> = vec![&bytes];
+    model_bytes.extend(calibration_bytes.as_deref());
+    let mut models = SubjectModels::new(
         subject.clone(),
         ms_model,
         knee,
         entry,
         material,
-        &[&bytes],
+        &model_bytes,
         notes,
-    )
+    )?;
+    models.calibration = calibration;
+    Ok(models)
 }
 
 /// The templates a plan of `subject` evaluates: the library and the subject's measured

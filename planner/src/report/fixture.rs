@@ -371,6 +371,24 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
         timings_s: [("total".to_string(), 812.0), ("fe".to_string(), 700.0)].into(),
         notes: vec!["a <note> with & hostile text".into()],
         session: (subject == 1).then(session),
+        calibration: (subject == 1).then(calibration),
+    }
+}
+
+/// A calibration carried onto two muscles, one without a counterpart.
+fn calibration() -> crate::calibration::CalibrationSummary {
+    crate::calibration::CalibrationSummary {
+        file: "lab/calibrated.toml".into(),
+        cost_before: Some(0.42),
+        cost_after: Some(0.12),
+        muscles: vec![crate::calibration::CarriedMuscle {
+            muscle: "gas_med_r".into(),
+            from: vec!["med_gas_r".into()],
+            strength_factor: 0.5,
+            optimal_fiber_length_factor: 0.98,
+            tendon_slack_length_factor: 0.95,
+        }],
+        not_carried: vec!["pect_r".into()],
     }
 }
 

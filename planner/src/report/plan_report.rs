@@ -178,7 +178,55 @@ fn subject_section(doc: &mut Doc, plan: &PlanOutput) {
     if let Some(session) = &plan.session {
         lab_session(doc, session);
     }
+    if let Some(c) = &plan.calibration {
+        calibration(doc, c);
+    }
     doc.close("section");
+}
+
+/// The subject's EMG calibration as the muscle stage took it.
+fn calibration(doc: &mut Doc, c: &crate::calibration::CalibrationSummary) {
+    doc.el("h3", "EMG calibration");
+    let cost = match (c.cost_before, c.cost_after) {
+        (Some(b), Some(a)) => format!(
+            " (moment tracking cost, mean 1 − R², {} before and {} after calibration)",
+            fmt_num(b),
+            fmt_num(a)
+        ),
+        _ => String::new(),
+    };
+    doc.note(&format!(
+        "Calibration {}{cost}: each muscle's calibrated strength, optimal fibre length and \
+         tendon slack length, relative to the model it was calibrated on, scale the generic \
+         model's muscles that stand for it in every activity{}.",
+        c.file,
+        if c.not_carried.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; calibrated muscles without a counterpart: {}",
+                c.not_carried.join(", ")
+            )
+        }
+    ));
+    let mut t = Table::new([
+        "muscle",
+        "calibrated as",
+        "strength ×",
+        "optimal fibre length ×",
+        "tendon slack length ×",
+    ]);
+    t.caption = Some("Calibrated muscles".to_string());
+    for m in &c.muscles {
+        t.row(vec![
+            Cell::text(m.muscle.as_str()),
+            Cell::text(m.from.join(", ")),
+            Cell::Num(m.strength_factor),
+            Cell::Num(m.optimal_fiber_length_factor),
+            Cell::Num(m.tendon_slack_length_factor),
+        ]);
+    }
+    doc.table(&t);
 }
 
 /// What the lab session gave: scaling, marker tracking, residuals (Hicks 2015 bounds).
@@ -859,6 +907,7 @@ mod tests {
         assert_eq!(rank, Some("1"));
         // The lab session of subject 1: its trial, and a residual beyond Hicks's bound flagged.
         assert!(html.contains("From the lab session") && html.contains("lab/&lt;s&amp;1&gt;"));
+        assert!(html.contains("EMG calibration") && html.contains("med_gas_r"));
         assert!(
             html.contains("<span class=\"b warn\">0.200</span>"),
             "residual badge"
