@@ -16,7 +16,10 @@
 //! with s the calibrated strength coefficient, c the calibrated and ref the calibrated model's
 //! own values of the muscle, and g each generic muscle that stands for it
 //! ([`exercises::muscle_names`]). A generic muscle several calibrated muscles stand for takes
-//! the mean of their factors; generic muscles none stands for keep theirs. The activation
+//! the mean of their factors; generic muscles none stands for keep theirs. The factors are the
+//! calibrated subject as a whole over its model, so they carry what its uncalibrated subject
+//! set as well as what the calibration changed (CEINMS-RT's example subject starts most
+//! strength coefficients at 0.1–0.6 and calibrates the ankle's four muscles). The activation
 //! parameters (C1, C2, the shape factor A) are not carried: the templates' EMG is normalised
 //! to its own peak and scaled by the hybrid solver's per-channel gain
 //! ([`msfe::ms::sartori_2014`]).

@@ -112,8 +112,9 @@ fn a_ceinms_calibration_scales_the_generic_muscles_and_changes_the_loads() {
 
     let (a, b) = (peak_walking_tf_bw(&plain), peak_walking_tf_bw(&calibrated));
     println!("walking peak TF: generic {a:.2} BW, with the CEINMS calibration {b:.2} BW");
-    // The calibration halves the gastrocnemius and changes 30-odd muscles: a load that does
-    // not move by 1 % would mean the stage did not use the calibrated model.
+    // The calibrated subject has the triceps surae at half Gait2392's strength and changes
+    // 30-odd muscles: a load that does not move by 1 % would mean the stage did not use the
+    // calibrated model.
     assert!((a - b).abs() > 0.01 * a, "{a} vs {b}");
 }
 
