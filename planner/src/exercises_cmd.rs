@@ -94,8 +94,9 @@ pub enum ExercisesVerb {
         #[arg(long)]
         json: bool,
     },
-    /// Build a subject's trial from a template at a dose: <name>_ik.mot, <name>_grf.mot,
-    /// <name>_ext_loads.xml and <name>_emg.sto, ready for `kneeplan ms id`.
+    /// Build a subject's trial from a template at a dose, as the plan evaluates it (made
+    /// dynamically consistent on the generic model scaled to the subject): <name>_ik.mot,
+    /// <name>_grf.mot, <name>_ext_loads.xml and <name>_emg.sto, ready for `kneeplan ms id`.
     #[command(after_help = "Example:
   kneeplan exercises instantiate double_leg_squat --subject subject.toml \\
       --dose depth_deg=60,duration_s=3 --out trials/")]
@@ -116,6 +117,10 @@ pub enum ExercisesVerb {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Write the template's motion and reactions as authored, without the consistency
+        /// step (predicted reactions, residual reduction) the plan runs.
+        #[arg(long)]
+        as_authored: bool,
         #[arg(long)]
         json: bool,
     },
@@ -242,6 +247,7 @@ pub fn run_cmd(verb: ExercisesVerb) -> Result<ExitCode> {
             preset,
             dir,
             out,
+            as_authored,
             json,
         } => {
             let t = find(&name, &dirs(&dir))?;
@@ -262,7 +268,15 @@ pub fn run_cmd(verb: ExercisesVerb) -> Result<ExitCode> {
                     .with_context(|| format!("--dose {k}: expected a number, found '{v}'"))?;
                 d.insert(k.trim().to_string(), v);
             }
-            let trial = instantiate(&t, &s, &d)?;
+            let mut trial = instantiate(&t, &s, &d)?;
+            if !as_authored {
+                let model = exercises::generic_model::scaled(s.height_m, s.mass_kg)?;
+                trial = exercises::consistency::consistent(
+                    &trial,
+                    &model,
+                    &msfe::ms::fluit_2014::GrfSettings::default(),
+                )?;
+            }
             let files = trial.write(&out, &t.name)?;
             if json {
                 let v = serde_json::json!({
@@ -277,6 +291,7 @@ pub fn run_cmd(verb: ExercisesVerb) -> Result<ExitCode> {
                     "grf": files.grf.display().to_string(),
                     "external_loads": files.external_loads.display().to_string(),
                     "emg": files.emg.as_ref().map(|p| p.display().to_string()),
+                    "consistency": trial.consistency,
                 });
                 say!("{v}");
             } else {
@@ -287,6 +302,15 @@ pub fn run_cmd(verb: ExercisesVerb) -> Result<ExitCode> {
                     trial.repetition_s,
                     trial.repetitions
                 );
+                if let Some(c) = &trial.consistency {
+                    say!(
+                        "made consistent on the generic model: pelvis residual force {:.1} % -> {:.1} % of the peak external force, moment {:.1} % -> {:.1} % (Hicks 2015 bounds: 5 % and 1 %)",
+                        100.0 * c.before.force_ratio,
+                        100.0 * c.after.force_ratio,
+                        100.0 * c.before.moment_ratio,
+                        100.0 * c.after.moment_ratio
+                    );
+                }
                 for p in [&files.kinematics, &files.grf, &files.external_loads]
                     .into_iter()
                     .chain(files.emg.as_ref())

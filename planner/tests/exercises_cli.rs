@@ -92,6 +92,39 @@ fn list_show_import_instantiate() {
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert!((v["repetition_s"].as_f64().unwrap() - 2.0).abs() < 1e-9);
     assert!(trials.join("my_walk_ik.mot").is_file());
+    // Written as the plan evaluates it: level walking made consistent on the generic model,
+    // its pelvis residuals within Hicks et al.'s bounds (0.9 % and 0.85 % on main).
+    let instantiate_walking = |extra: &[&str]| {
+        let mut args = vec![
+            "exercises",
+            "instantiate",
+            "level_walking",
+            "--subject",
+            subject.to_str().unwrap(),
+            "--out",
+            trials.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let (rc, out, err) = kneeplan(&args);
+        assert_eq!(rc, 0, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        let grf = std::fs::read_to_string(trials.join("level_walking_grf.mot")).unwrap();
+        (v, grf)
+    };
+    let (v, grf) = instantiate_walking(&[]);
+    let c = &v["consistency"];
+    let ratio = |k: &str, w: &str| c[k][w].as_f64().unwrap_or(f64::INFINITY);
+    assert!(
+        ratio("after", "force_ratio") <= 0.05 && ratio("after", "moment_ratio") <= 0.01,
+        "{c}"
+    );
+    assert!(ratio("before", "moment_ratio") > 0.05, "{c}");
+    assert!(grf.contains("Fluit"));
+    // As authored: no consistency step, the template's own reactions.
+    let (v, grf) = instantiate_walking(&["--as-authored"]);
+    assert!(v["consistency"].is_null(), "{}", v["consistency"]);
+    assert!(!grf.contains("Fluit"));
 
     // A dose out of range: exit code 2, the parameter named.
     let (rc, _, err) = kneeplan(&[
