@@ -78,9 +78,15 @@ impl Anchor {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReductionSettings {
-    /// Basis functions per coordinate besides the constant (harmonics are counted in pairs).
-    /// Default 12. Bounds [2, 60].
-    pub basis: usize,
+    /// Highest frequency of the changes f [Hz]: over a periodic repetition of T seconds the
+    /// harmonics up to it (⌊f T⌋ pairs, at least one), over one at rest quintic B-splines at
+    /// knots 1/(3f) apart (3 f T − 5 of them, at least 2 and at most [`MAX_BASIS`]). Default
+    /// 6 Hz, the cut-off at which gait kinematics are low-passed because movement lies below
+    /// it (Winter DA 2009, *Biomechanics and Motor Control of Human Movement*, 4th ed., §3.4);
+    /// a kneeplan choice of resolution (the changes of a 3 s lunge at 12 B-splines, 0.18 s
+    /// apart, left residuals of 3.7 % of the peak force near its still ends, at 49 of them
+    /// 1.3 %). Bounds [0.5, 20].
+    pub max_frequency_hz: f64,
     /// μ, the weight of the changes' curvature. Default 1e-4. Bounds [0, ∞).
     pub smoothness_weight: f64,
     /// Gauss–Newton iterations. Default 6. Bounds [1, 50].
@@ -99,7 +105,7 @@ pub struct ReductionSettings {
 impl Default for ReductionSettings {
     fn default() -> Self {
         ReductionSettings {
-            basis: 12,
+            max_frequency_hz: 6.0,
             smoothness_weight: 1e-4,
             iterations: 6,
             max_rotation_deg: 10.0,
@@ -120,6 +126,25 @@ pub struct Reduction {
     pub rms_before: f64,
     pub rms_after: f64,
     pub iterations: usize,
+}
+
+/// Most basis functions per coordinate over a repetition at rest (a long hold's changes are
+/// resolved more coarsely).
+pub const MAX_BASIS: usize = 120;
+
+impl ReductionSettings {
+    /// Basis functions per coordinate besides the constant over a repetition of `duration_s`
+    /// (harmonics counted in pairs).
+    pub fn basis_count(&self, duration_s: f64, periodic: bool) -> usize {
+        let ft = self.max_frequency_hz * duration_s;
+        if periodic {
+            2 * (ft.floor() as usize).max(1)
+        } else {
+            ((3.0 * ft).round() as usize)
+                .saturating_sub(5)
+                .clamp(2, MAX_BASIS)
+        }
+    }
 }
 
 /// Basis values, first and second time derivatives at t.
@@ -197,14 +222,23 @@ pub fn reduce(
         periodic,
         anchors,
     } = *target;
-    if !(2..=60).contains(&settings.basis) || !(1..=50).contains(&settings.iterations) {
-        return Err(MsfeError::InvalidParameter {
-            component: "residual reduction".into(),
-            parameter: "basis",
-            value: settings.basis as f64,
-            expected: "basis in [2, 60] and iterations in [1, 50]".into(),
-        });
+    let bad = |parameter: &'static str, value: f64, expected: &str| MsfeError::InvalidParameter {
+        component: "residual reduction".into(),
+        parameter,
+        value,
+        expected: expected.into(),
+    };
+    if !(0.5..=20.0).contains(&settings.max_frequency_hz) {
+        return Err(bad(
+            "max_frequency_hz",
+            settings.max_frequency_hz,
+            "in [0.5, 20] Hz",
+        ));
     }
+    if !(1..=50).contains(&settings.iterations) {
+        return Err(bad("iterations", settings.iterations as f64, "in [1, 50]"));
+    }
+    let n_basis = settings.basis_count(t1 - t0, periodic);
     let weight = model.bodies.iter().map(|b| b.mass).sum::<f64>() * model.gravity.norm();
     let root = root_coordinates(model);
     let coords: Vec<(usize, CoordId, f64, bool)> = adjustable
@@ -231,11 +265,7 @@ pub fn reduce(
             Ok((col, c, a.weight, rot))
         })
         .collect::<Result<_>>()?;
-    let nb = 1 + if periodic {
-        2 * settings.basis.div_ceil(2)
-    } else {
-        settings.basis
-    };
+    let nb = 1 + n_basis;
     let np = coords.len() * nb;
     // The anchors' offsets, three unknowns per anchor and interval, after the basis's.
     let mut first_offset = Vec::with_capacity(anchors.len());
@@ -346,7 +376,7 @@ pub fn reduce(
                 let nr = r0.len();
                 r0.extend(anchor_rows(t, &anchored(t, &fk.poses), &home[r], &offsets));
                 let rows_n = r0.len();
-                let (b, b1, b2) = basis(t, t0, t1, settings.basis, periodic);
+                let (b, b1, b2) = basis(t, t0, t1, n_basis, periodic);
                 let mut g = vec![vec![0.0; nu]; rows_n];
                 for (k, id) in holding(t).into_iter().enumerate() {
                     for i in 0..3 {
@@ -391,14 +421,15 @@ pub fn reduce(
             .collect();
         let mut ata = DMatrix::<f64>::zeros(nu, nu);
         let mut atb = DVector::<f64>::zeros(nu);
+        // Each row touches the few basis functions alive at its frame: sum over those only.
+        let mut nonzero = Vec::with_capacity(nu);
         for (r0, g) in &blocks {
             for (i, row) in g.iter().enumerate() {
-                for a in 0..nu {
-                    if row[a] == 0.0 {
-                        continue;
-                    }
+                nonzero.clear();
+                nonzero.extend((0..nu).filter(|&a| row[a] != 0.0));
+                for &a in &nonzero {
                     atb[a] -= row[a] * r0[i];
-                    for b in 0..nu {
+                    for &b in &nonzero {
                         ata[(a, b)] += row[a] * row[b];
                     }
                 }
@@ -406,10 +437,11 @@ pub fn reduce(
         }
         // The change's size and curvature over the frames, from the basis.
         for &r in &rows {
-            let (b, _, b2) = basis(m.time[r], t0, t1, settings.basis, periodic);
+            let (b, _, b2) = basis(m.time[r], t0, t1, n_basis, periodic);
+            let alive: Vec<usize> = (0..nb).filter(|&a| b[a] != 0.0 || b2[a] != 0.0).collect();
             for (ci, (_, _, lambda, _)) in coords.iter().enumerate() {
-                for a in 0..nb {
-                    for c in 0..nb {
+                for &a in &alive {
+                    for &c in &alive {
                         ata[(ci * nb + a, ci * nb + c)] += lambda * b[a] * b[c]
                             + settings.smoothness_weight * period.powi(4) * b2[a] * b2[c];
                     }
@@ -433,13 +465,7 @@ pub fn reduce(
             let mut change = total.clone();
             for (ri, time) in kin.time.iter().enumerate() {
                 let t = time.clamp(t0, t1);
-                let (b, _, _) = basis(
-                    if periodic { *time } else { t },
-                    t0,
-                    t1,
-                    settings.basis,
-                    periodic,
-                );
+                let (b, _, _) = basis(if periodic { *time } else { t }, t0, t1, n_basis, periodic);
                 for (ci, (_, _, _, rot)) in coords.iter().enumerate() {
                     let d: f64 = (0..nb).map(|j| b[j] * p[ci * nb + j]).sum::<f64>() * step;
                     change[ci][ri] += if *rot && kin.in_degrees {
@@ -569,7 +595,7 @@ mod tests {
         .unwrap();
         // The lift's acceleration peaks at 0.02·4π² ≈ 0.8 m/s² (8 % of g): the residual.
         assert!(r.rms_before > 0.02, "{r:?}");
-        // Twelve quintic B-splines follow sin⁴ to about 2 % of its acceleration (the change's
+        // Thirteen quintic B-splines follow sin⁴ to about 2 % of its acceleration (the change's
         // cost and curvature weight take a little more).
         assert!(
             r.rms_after < 0.05 * r.rms_before,
@@ -611,6 +637,49 @@ mod tests {
         // the change stays well under a millimetre and the residual stays.
         assert!(r.max_change[0].1 < 1e-3, "{:?}", r.max_change);
         assert!(r.rms_after > 0.9 * r.rms_before);
+    }
+
+    #[test]
+    fn the_basis_resolves_changes_up_to_its_frequency() {
+        let s = ReductionSettings::default();
+        // Walking's 1.07 s stride: six harmonics (up to 5.6 Hz); a 3 s lunge: 49 B-splines
+        // 1/18 s apart; a 1 s rise: 13; a minute's hold: capped.
+        assert_eq!(s.basis_count(1.074, true), 12);
+        assert_eq!(s.basis_count(3.0, false), 49);
+        assert_eq!(s.basis_count(1.0, false), 13);
+        assert_eq!(s.basis_count(60.0, false), MAX_BASIS);
+        assert_eq!(s.basis_count(0.1, true), 2);
+        assert_eq!(s.basis_count(0.1, false), 2);
+        let (model, table) = lifted_box();
+        let loads = standing(&model);
+        let target = Target {
+            loads: &loads,
+            t0: 0.0,
+            t1: 1.0,
+            periodic: false,
+            anchors: &[],
+        };
+        for (settings, name) in [
+            (
+                ReductionSettings {
+                    max_frequency_hz: 0.1,
+                    ..Default::default()
+                },
+                "max_frequency_hz",
+            ),
+            (
+                ReductionSettings {
+                    iterations: 0,
+                    ..Default::default()
+                },
+                "iterations",
+            ),
+        ] {
+            let e = reduce(&model, &table, &target, &lift_only(), &settings)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(name), "{e}");
+        }
     }
 
     #[test]
