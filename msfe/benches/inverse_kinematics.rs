@@ -28,17 +28,20 @@ fn bench(c: &mut Criterion) {
     let markers = read_markers(&setup.marker_file).expect("markers");
     let reference = read_sto(&o.join("subject01_walk1_ik_opensim46.mot")).expect("OpenSim IK");
     let window = (setup.time_range[0], setup.time_range[1]);
+    let ik = || {
+        tools::inverse_kinematics(
+            &model,
+            &markers,
+            &setup.tasks,
+            None,
+            window,
+            IkSettings::default(),
+        )
+        .expect("ik")
+    };
     c.bench_function("ik_gait2354_walk1", |b| {
         b.iter(|| {
-            let run = tools::inverse_kinematics(
-                &model,
-                &markers,
-                &setup.tasks,
-                None,
-                window,
-                IkSettings::default(),
-            )
-            .expect("ik");
+            let run = ik();
             assert_eq!(run.frames.len(), reference.time.len());
             assert!(run.unconverged().is_empty(), "{:?}", run.unconverged());
             run
@@ -50,15 +53,7 @@ fn bench(c: &mut Criterion) {
     // marker cost; OpenSim's assembler stops at its `accuracy` 1e-5, which in the directions
     // the markers fix weakly (lumbar rotation, seen through four torso markers) leaves up to
     // 0.14° (RMSE 0.04°), and a mean marker RMS 1 µm above kneeplan's.
-    let run = tools::inverse_kinematics(
-        &model,
-        &markers,
-        &setup.tasks,
-        None,
-        window,
-        IkSettings::default(),
-    )
-    .expect("ik");
+    let run = ik();
     let ours = run.coordinates_table(&model);
     for (k, label) in reference.labels.iter().enumerate() {
         let i = ours.column_index(label).expect("coordinate");

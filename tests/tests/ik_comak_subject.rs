@@ -109,31 +109,13 @@ fn lenhart(d: &Path, model_file: &Path) -> Model {
 
 /// Every second frame of `data` (100 Hz of the 200 Hz trial), from the first.
 fn every_other(data: &MarkerTrajectories) -> MarkerTrajectories {
-    let keep = |k: &usize| k.is_multiple_of(2);
+    fn even<T: Clone>(v: &[T]) -> Vec<T> {
+        v.iter().step_by(2).cloned().collect()
+    }
     MarkerTrajectories {
-        frame: data
-            .frame
-            .iter()
-            .copied()
-            .enumerate()
-            .filter(|(k, _)| keep(k))
-            .map(|(_, v)| v)
-            .collect(),
-        time: data
-            .time
-            .iter()
-            .copied()
-            .enumerate()
-            .filter(|(k, _)| keep(k))
-            .map(|(_, v)| v)
-            .collect(),
-        positions: data
-            .positions
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| keep(k))
-            .map(|(_, v)| v.clone())
-            .collect(),
+        frame: even(&data.frame),
+        time: even(&data.time),
+        positions: even(&data.positions),
         data_rate_hz: data.data_rate_hz / 2.0,
         ..data.clone()
     }

@@ -567,6 +567,20 @@ mod tests {
         }
     }
 
+    /// The box's repetition, 0 to 1 s at rest.
+    fn over_one_second<'a>(
+        loads: &'a (dyn Fn(f64, &[Frame]) -> Vec<BodyLoad> + Sync),
+        anchors: &'a [Anchor],
+    ) -> Target<'a> {
+        Target {
+            loads,
+            t0: 0.0,
+            t1: 1.0,
+            periodic: false,
+            anchors,
+        }
+    }
+
     fn lift_only() -> Vec<Adjustable> {
         vec![Adjustable {
             coordinate: "ty".into(),
@@ -578,13 +592,7 @@ mod tests {
     fn a_motion_the_loads_cannot_carry_is_flattened() {
         let (model, table) = lifted_box();
         let loads = standing(&model);
-        let target = Target {
-            loads: &loads,
-            t0: 0.0,
-            t1: 1.0,
-            periodic: false,
-            anchors: &[],
-        };
+        let target = over_one_second(&loads, &[]);
         let r = reduce(
             &model,
             &table,
@@ -621,13 +629,7 @@ mod tests {
             point: Vector3::zeros(),
             intervals: vec![[0.0, 1.0]],
         }];
-        let target = Target {
-            loads: &loads,
-            t0: 0.0,
-            t1: 1.0,
-            periodic: false,
-            anchors: &anchors,
-        };
+        let target = over_one_second(&loads, &anchors);
         let settings = ReductionSettings {
             anchor_weight: 1e3,
             ..Default::default()
@@ -652,13 +654,7 @@ mod tests {
         assert_eq!(s.basis_count(0.1, false), 2);
         let (model, table) = lifted_box();
         let loads = standing(&model);
-        let target = Target {
-            loads: &loads,
-            t0: 0.0,
-            t1: 1.0,
-            periodic: false,
-            anchors: &[],
-        };
+        let target = over_one_second(&loads, &[]);
         for (settings, name) in [
             (
                 ReductionSettings {
