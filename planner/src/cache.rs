@@ -57,6 +57,11 @@ impl Cache {
         })
         .and_then(|_| {
             conn.execute_batch(
+                "CREATE TABLE IF NOT EXISTS calibrations (key TEXT PRIMARY KEY, record TEXT NOT NULL);",
+            )
+        })
+        .and_then(|_| {
+            conn.execute_batch(
                 "CREATE TABLE IF NOT EXISTS failures (
                     hash TEXT PRIMARY KEY,
                     subject TEXT NOT NULL,
@@ -197,6 +202,29 @@ impl Cache {
         self.conn
             .execute(
                 "INSERT OR REPLACE INTO knees (key, record) VALUES (?1, ?2)",
+                params![key, record],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    /// An EMG calibration stored under `key` (the calibrated subject's TOML), if any.
+    pub fn calibration(&self, key: &str) -> Result<Option<String>> {
+        self.conn
+            .query_row(
+                "SELECT record FROM calibrations WHERE key = ?1",
+                params![key],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
+    /// Stores an EMG calibration (TOML) under `key`.
+    pub fn put_calibration(&self, key: &str, record: &str) -> Result<()> {
+        self.conn
+            .execute(
+                "INSERT OR REPLACE INTO calibrations (key, record) VALUES (?1, ?2)",
                 params![key, record],
             )
             .map_err(|e| self.err(e))?;

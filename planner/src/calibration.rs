@@ -224,6 +224,146 @@ pub fn apply(model: &mut Model, c: &Calibration) -> Result<CalibrationSummary> {
     })
 }
 
+/// Seconds of each trial an automatic calibration fits (after the activation's pre-roll): a
+/// kneeplan choice of a few gait cycles, as CEINMS calibrates on a few trials of a few cycles
+/// (Pizzolato et al. 2015); 5 s is about four strides.
+pub const TRIAL_WINDOW_S: f64 = 5.0;
+
+/// Calibrates `model` (kneeplan's generic model scaled to the subject) on the subject's
+/// measured trials that have EMG and inverse dynamics, when the subject names no calibration
+/// of its own: the hip flexion, knee and ankle of the subject's side, the muscles that span
+/// them ([`msfe::ms::emg_subject`]), the EMG read through the templates' channel map
+/// ([`exercises::emg_channels`]), and CEINMS's simulated-annealing calibration of strength and
+/// tendon slack length (`msfe::ms::emg_assisted::calibrate`, its default settings) over the
+/// first [`TRIAL_WINDOW_S`] of each trial. The result is kept in `cache` under the hash of the
+/// model, the trials' files and the code version; `None` when no trial has EMG and inverse
+/// dynamics. The trials' moments are their own inverse dynamics (on the subject's model).
+pub fn calibrate_on_trials(
+    subject: &exercises::subject::Subject,
+    model: &Model,
+    model_text: &[u8],
+    cache: Option<&crate::cache::Cache>,
+) -> Result<Option<Calibration>> {
+    use msfe::ms::emg_assisted::{self as emg, CalibrationSettings, PREROLL_S};
+    let trials: Vec<_> = subject
+        .trials
+        .iter()
+        .filter_map(|t| Some((t, t.emg.as_ref()?, t.id.as_ref()?)))
+        .collect();
+    if trials.is_empty() {
+        return Ok(None);
+    }
+    let read = |p: &Path| {
+        std::fs::read(p).map_err(|e| PlannerError::Io {
+            path: p.to_path_buf(),
+            message: e.to_string(),
+        })
+    };
+    let settings = CalibrationSettings::default();
+    let mut parts: Vec<Vec<u8>> = vec![
+        model_text.to_vec(),
+        format!(
+            "{} {} {:?} {:?} {TRIAL_WINDOW_S}",
+            subject.height_m, subject.mass_kg, subject.side, settings
+        )
+        .into_bytes(),
+        crate::evaluate::code_version().into_bytes(),
+    ];
+    for (t, e, i) in &trials {
+        parts.push(read(&t.ik)?);
+        parts.push(read(e)?);
+        parts.push(read(i)?);
+    }
+    let refs: Vec<&[u8]> = parts.iter().map(|p| p.as_slice()).collect();
+    let key = crate::evaluate::digest(&refs);
+    let file = PathBuf::from(format!(
+        "calibration of the generic model on {}'s trials ({})",
+        subject.id,
+        trials
+            .iter()
+            .map(|(t, _, _)| t.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    let finish = |text: String| -> Result<Calibration> {
+        let s: EmgSubject = toml::from_str(&text).map_err(|e| PlannerError::Parse {
+            path: file.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(Calibration {
+            file: file.clone(),
+            cost: s
+                .calibration
+                .as_ref()
+                .map(|r| (r.cost_before, r.cost_after)),
+            bytes: text.into_bytes(),
+            muscles: s.muscles,
+            model_file: s.model_file,
+            model: model.clone(),
+        })
+    };
+    if let Some(c) = cache {
+        if let Some(text) = c.calibration(&key)? {
+            return finish(text).map(Some);
+        }
+    }
+    let side = match subject.side {
+        atlas::dimensions::Side::Right => "_r",
+        atlas::dimensions::Side::Left => "_l",
+    };
+    let dofs: Vec<String> = ["hip_flexion", "knee_angle", "ankle_angle"]
+        .iter()
+        .map(|d| format!("{d}{side}"))
+        .collect();
+    let map = exercises::emg_channels::channel_map()?;
+    let mut channels: Vec<msfe::io::ceinms::MuscleGroup> = Vec::new();
+    let mut tables = Vec::new();
+    for (t, e, i) in &trials {
+        let ik = msfe::io::sto::read_table(&t.ik)?;
+        let id = msfe::io::sto::read_table(i)?;
+        let emg_table = msfe::io::sto::read_table(e)?;
+        for ch in exercises::emg_channels::channels_for(&emg_table, &map)? {
+            if !channels.iter().any(|c| c.name == ch.name) {
+                channels.push(ch);
+            }
+        }
+        tables.push((t.name.clone(), ik, id, emg_table));
+    }
+    let base = msfe::ms::emg_subject::subject_from_model(&file, model, &dofs, channels)?;
+    let prepared = tables
+        .iter()
+        .map(|(name, ik, id, e)| {
+            let start = ik.time[0].max(id.time[0]).max(e.time[0]) + PREROLL_S;
+            let end = ik.time[ik.nrows() - 1]
+                .min(id.time[id.nrows() - 1])
+                .min(e.time[e.nrows() - 1]);
+            emg::prepare_tables(
+                model,
+                &base,
+                name,
+                ik,
+                id,
+                e,
+                start,
+                end.min(start + TRIAL_WINDOW_S),
+                &dofs,
+            )
+            .map_err(|err| PlannerError::Field {
+                origin: subject.id.clone(),
+                field: format!("trial '{name}'"),
+                message: format!("cannot be calibrated on: {err}"),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let calibrated = emg::calibrate(&base, &prepared, &settings)?;
+    let text =
+        toml::to_string_pretty(&calibrated).map_err(|e| PlannerError::Invalid(e.to_string()))?;
+    if let Some(c) = cache {
+        c.put_calibration(&key, &text)?;
+    }
+    finish(text).map(Some)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

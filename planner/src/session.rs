@@ -22,18 +22,43 @@
 //! ik_setup = "subject01_Setup_IK.xml"        # optional: marker and coordinate weights
 //! time_range = [0.4, 1.6]                    # optional: else the IK setup's, or all frames
 //! external_loads = "subject01_walk1_grf.xml" # optional
-//! emg = "walk1_emg.sto"                      # optional
+//! emg = "walk1_emg.sto"                      # optional: envelopes (.sto, .mot, .csv)
+//!
+//! [[session.trial]]
+//! name = "walk2"
+//! markers = "walk2.c3d"
+//! force_plates = "walk2.c3d"                 # optional, instead of external_loads
+//! emg = "walk2.c3d"                          # raw EMG: a .c3d's analog channels, or any
+//! emg_raw = true                             # file with emg_raw = true, made envelopes
+//! emg_channels = { EMG1 = "med_gas_r", EMG2 = "soleus_r" }  # optional: label → channel
+//!
+//! [session.plates]                           # optional: how force plates are read
+//! output_axes = ["x", "z", "-y"]             # the lab's axes as the model's ground (a
+//!                                            # Z-up lab into OpenSim's Y-up), for C3D
+//!                                            # plates and C3D markers alike
+//! cutoff_hz = 6.0                            # the other fields of msfe's GrfSettings
 //! ```
+//!
+//! A trial's `force_plates` C3D is read as `kneeplan ms grf` reads it (filter, threshold,
+//! stances), and each stance goes to the foot the trial's own kinematics put nearest its mean
+//! centre of pressure ([`feet_from_kinematics`]); the loads are written as
+//! `{trial}_grf.mot` with its ExternalLoads file and drive the trial's inverse dynamics.
 //!
 //! Residuals are judged as Hicks et al. (2015) judge them: peak residual force over peak net
 //! external force, peak residual moment over (pelvis height in the static pose × that force).
 
 use std::path::{Path, PathBuf};
 
+use msfe::io::force_plates::{
+    assign_stances, grf_per_foot, ground_reactions_from_c3d, write_grf, Foot, GrfSettings,
+    OutputAxes, PointTrajectory,
+};
 use msfe::io::markers::read_markers;
 use msfe::io::setup::{read_inverse_kinematics_setup, read_scale_setup, IkTaskSet};
 use msfe::io::sto::{write_atomic, write_sto, Table};
 use msfe::ms::inverse_kinematics::IkSettings;
+use msfe::ms::kinematics::Kinematics;
+use msfe::ms::model::Model;
 use msfe::ms::scale_tool;
 use msfe::ms::tools::{self, TrialFiles};
 use serde::{Deserialize, Serialize};
@@ -48,6 +73,9 @@ struct SessionSection {
     scale_setup: PathBuf,
     #[serde(default, rename = "trial")]
     trials: Vec<SessionTrial>,
+    /// How the trials' force plates are read; its `output_axes` also turn C3D markers.
+    #[serde(default)]
+    plates: GrfSettings,
 }
 
 /// A movement trial of the session.
@@ -64,8 +92,20 @@ struct SessionTrial {
     time_range: Option<[f64; 2]>,
     #[serde(default)]
     external_loads: Option<PathBuf>,
+    /// A C3D whose force plates give the trial's ground reactions.
+    #[serde(default)]
+    force_plates: Option<PathBuf>,
     #[serde(default)]
     emg: Option<PathBuf>,
+    /// Whether `emg` holds raw EMG to process into envelopes (a `.c3d`'s analog channels
+    /// always are).
+    #[serde(default)]
+    emg_raw: bool,
+    /// The file's label of each EMG channel the trial gives → its channel name (`med_gas_r`,
+    /// as `exercises/data/emg_channels.toml` names channels, with the side). With a map only
+    /// the channels it names are kept.
+    #[serde(default)]
+    emg_channels: std::collections::BTreeMap<String, String>,
 }
 
 /// What a trial's processing gave, for the report.
@@ -85,6 +125,15 @@ pub struct TrialSummary {
     /// Peak residual moment / (pelvis height × peak net external force) (Hicks bound 0.01).
     pub residual_moment_ratio: Option<f64>,
     pub has_emg: bool,
+    /// The EMG channels the trial gives, and whether they were processed from raw EMG.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub emg_channels: Vec<String>,
+    #[serde(default)]
+    pub emg_processed: bool,
+    /// Where each force-plate stance went (one line per stance), and what the plate
+    /// processing noted; empty without `force_plates`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub plate_stances: Vec<String>,
 }
 
 /// What the session's processing gave, shown in the plan and its report.
@@ -159,9 +208,17 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
     for t in &session.trials {
         let f = |what: &str| format!("session.trial '{}': {what}", t.name);
         inputs.push((f("markers"), at(&t.markers)));
+        if t.external_loads.is_some() && t.force_plates.is_some() {
+            return Err(field(
+                file,
+                &f("force_plates"),
+                "give external_loads or force_plates, not both".into(),
+            ));
+        }
         for (what, p) in [
             ("ik_setup", &t.ik_setup),
             ("external_loads", &t.external_loads),
+            ("force_plates", &t.force_plates),
             ("emg", &t.emg),
         ] {
             if let Some(p) = p {
@@ -178,6 +235,10 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
             }
         }
     }
+    session
+        .plates
+        .check()
+        .map_err(|e| field(file, "session.plates", e.to_string()))?;
     let mut parts: Vec<Vec<u8>> = vec![text.clone().into_bytes(), code_version().into_bytes()];
     for (what, p) in &inputs {
         parts.push(
@@ -231,6 +292,7 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
         .coord_id("pelvis_ty")
         .map(|c| static_q[c.index()])
         .unwrap_or(f64::NAN);
+    let emg_files = process_emg(file, &session.trials, &at, work)?;
     let mut trials_toml = Vec::new();
     let mut trials = Vec::new();
     for t in &session.trials {
@@ -248,7 +310,15 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
             .time_range
             .or(setup.as_ref().map(|s| s.time_range))
             .unwrap_or([f64::NEG_INFINITY, f64::INFINITY]);
-        let data = read_markers(&at(&t.markers))?;
+        let mut data = read_markers(&at(&t.markers))?;
+        if is_c3d(&t.markers) {
+            let axes = session.plates.output_axes;
+            for row in &mut data.positions {
+                for x in row.iter_mut().flatten() {
+                    *x = axes.apply(x);
+                }
+            }
+        }
         let run = tools::inverse_kinematics(
             model,
             &data,
@@ -278,8 +348,47 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
             entry.insert("exercise".into(), e.clone().into());
         }
         entry.insert("ik".into(), ik_file.display().to_string().into());
-        if let Some(x) = &t.external_loads {
-            let x = at(x);
+        let loads = match (&t.external_loads, &t.force_plates) {
+            (Some(x), _) => Some(at(x)),
+            (None, Some(c3d)) => {
+                let c3d = at(c3d);
+                let gr = ground_reactions_from_c3d(&c3d, &session.plates)
+                    .map_err(|e| field(file, &origin, e.to_string()))?;
+                let (a, b) = (gr.time[0], gr.time[gr.time.len() - 1]);
+                let (c, d) = (run.time[0], run.time[run.time.len() - 1]);
+                if c < a - 1e-6 || d > b + 1e-6 {
+                    return Err(field(
+                        file,
+                        &format!("{origin}: force_plates"),
+                        format!(
+                            "{} covers [{a}, {b}] s, but the trial's kinematics span [{c}, {d}] s: expected plates recorded with the markers",
+                            c3d.display()
+                        ),
+                    ));
+                }
+                let q: Vec<Vec<f64>> = run.frames.iter().map(|f| f.q.clone()).collect();
+                let feet = feet_from_kinematics(model, &run.time, &q, &session.plates.output_axes)
+                    .map_err(|e| field(file, &origin, e.to_string()))?;
+                let assignment =
+                    assign_stances(&gr, &feet).map_err(|e| field(file, &origin, e.to_string()))?;
+                let output = grf_per_foot(&gr, &assignment)
+                    .map_err(|e| field(file, &origin, e.to_string()))?;
+                let (mot, xml) = (
+                    work.join(format!("{}_grf.mot", t.name)),
+                    work.join(format!("{}_grf.xml", t.name)),
+                );
+                write_grf(&output, &mot, &xml)?;
+                summary.plate_stances = assignment
+                    .to_string()
+                    .lines()
+                    .map(str::to_string)
+                    .chain(gr.notes.iter().cloned())
+                    .collect();
+                Some(xml)
+            }
+            (None, None) => None,
+        };
+        if let Some(x) = loads {
             // Inverse dynamics on the scaled model: the residuals say whether the motion and
             // the measured reactions agree.
             let files = TrialFiles {
@@ -305,8 +414,10 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
             entry.insert("external_loads".into(), x.display().to_string().into());
             write_sto(&id_table, &id_file, 8)?;
         }
-        if let Some(e) = &t.emg {
-            entry.insert("emg".into(), at(e).display().to_string().into());
+        if let Some((e, channels, processed)) = emg_files.get(&t.name) {
+            entry.insert("emg".into(), e.display().to_string().into());
+            summary.emg_channels = channels.clone();
+            summary.emg_processed = *processed;
         }
         trials_toml.push(toml::Value::Table(entry));
         trials.push(summary);
@@ -343,6 +454,149 @@ pub fn prepare(file: &Path, work: &Path) -> Result<SessionSummary> {
     )?;
     write_atomic(&key_file, key.as_bytes())?;
     Ok(summary)
+}
+
+/// Each trial's EMG as the plan reads it: envelopes named by channel. A trial whose EMG is raw
+/// (`emg_raw`, or a `.c3d`'s analog channels) is processed as `kneeplan ms emg` does
+/// (band-pass 30–450 Hz, full-wave rectification, 6 Hz low-pass: [`msfe::ms::emg`]'s
+/// defaults), the raw trials together normalised to each channel's peak over them (CEINMS's
+/// normalisation without MVC trials); labels are renamed by `emg_channels`. Processed files
+/// are written to `work` as `{trial}_emg.sto`; others are used where they are. Per trial name:
+/// the file, its channels, and whether it was processed.
+#[allow(clippy::type_complexity)]
+fn process_emg(
+    file: &Path,
+    trials: &[SessionTrial],
+    at: &dyn Fn(&Path) -> PathBuf,
+    work: &Path,
+) -> Result<std::collections::BTreeMap<String, (PathBuf, Vec<String>, bool)>> {
+    use msfe::ms::emg::{envelopes, normalise, EmgProcessing};
+    let mut out = std::collections::BTreeMap::new();
+    let mut raw: Vec<(String, msfe::io::sto::Table)> = Vec::new();
+    for t in trials {
+        let Some(e) = &t.emg else { continue };
+        let origin = format!("session.trial '{}': emg", t.name);
+        let path = at(e);
+        let is_raw = t.emg_raw || is_c3d(e);
+        if !is_raw && t.emg_channels.is_empty() {
+            let table = msfe::io::sto::read_table(&path)?;
+            out.insert(t.name.clone(), (path, table.labels.clone(), false));
+            continue;
+        }
+        let mut table = if is_c3d(e) {
+            msfe::io::c3d::read_c3d_analog(&path)?
+        } else {
+            msfe::io::sto::read_table(&path)?
+        };
+        if !t.emg_channels.is_empty() {
+            let mut kept = msfe::io::sto::Table::new("EMG", Vec::new());
+            kept.time = table.time.clone();
+            kept.path = table.path.clone();
+            for (label, channel) in &t.emg_channels {
+                let c = table.column_index(label).ok_or_else(|| {
+                    field(
+                        file,
+                        &format!("session.trial '{}': emg_channels", t.name),
+                        format!(
+                            "{} has no column '{label}' (it has {})",
+                            path.display(),
+                            table.labels.join(", ")
+                        ),
+                    )
+                })?;
+                kept.labels.push(channel.clone());
+                kept.columns.push(std::mem::take(&mut table.columns[c]));
+            }
+            table = kept;
+        }
+        if is_raw {
+            let env = envelopes(&table, &EmgProcessing::default())
+                .map_err(|e| field(file, &origin, e.to_string()))?;
+            raw.push((t.name.clone(), env));
+        } else {
+            let p = work.join(format!("{}_emg.sto", t.name));
+            write_sto(&table, &p, 8)?;
+            out.insert(t.name.clone(), (p, table.labels.clone(), false));
+        }
+    }
+    if !raw.is_empty() {
+        let mut tables: Vec<msfe::io::sto::Table> = raw.iter().map(|(_, t)| t.clone()).collect();
+        normalise(&mut tables, None)
+            .map_err(|e| field(file, "session.trial emg", e.to_string()))?;
+        for ((name, _), mut t) in raw.into_iter().zip(tables) {
+            t.name = format!("{name} EMG envelopes");
+            let p = work.join(format!("{name}_emg.sto"));
+            write_sto(&t, &p, 8)?;
+            out.insert(name, (p, t.labels.clone(), true));
+        }
+    }
+    Ok(out)
+}
+
+fn is_c3d(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("c3d"))
+}
+
+/// The feet of `model` over the frames of a motion (`q` per time, the model's coordinates),
+/// as heel-to-toe points in the lab frame, for assigning force-plate stances from the
+/// kinematics. A foot is `calcn_r` (`r`) or `calcn_l` (`l`), the body OpenSim's gait models
+/// apply ground reactions to; its heel is that body's origin and its toe the origin of
+/// `toes_r`/`toes_l`, or, where the foot is one body, the point twice as far from the heel
+/// as the foot's centre of mass (which lies near the middle of the heel–toe line: 44 % in de
+/// Leva 1996). Positions in the model's ground are taken back to the lab through `axes`.
+pub fn feet_from_kinematics(
+    model: &Model,
+    time: &[f64],
+    q: &[Vec<f64>],
+    axes: &OutputAxes,
+) -> Result<Vec<Foot>> {
+    let to_lab = axes.matrix().transpose();
+    let kin = Kinematics::new(model);
+    let mut feet = Vec::new();
+    for side in ["r", "l"] {
+        let Some(heel) = model.body_id(&format!("calcn_{side}")) else {
+            continue;
+        };
+        let (toe_body, toe_point) = match model.body_id(&format!("toes_{side}")) {
+            Some(t) => (t, nalgebra::Vector3::zeros()),
+            None => (heel, 2.0 * model.bodies[heel.index()].mass_center),
+        };
+        let mut points = [heel, toe_body].map(|_| Vec::with_capacity(time.len()));
+        let mut poses = Vec::new();
+        for qk in q {
+            kin.body_poses(model, qk, &mut poses);
+            let h = poses[heel.index()].p;
+            let t = poses[toe_body.index()].point(&toe_point);
+            points[0].push(Some(to_lab * h));
+            points[1].push(Some(to_lab * t));
+        }
+        let [h, t] = points;
+        feet.push(Foot {
+            name: side.to_string(),
+            body: format!("calcn_{side}"),
+            points: vec![
+                PointTrajectory {
+                    name: "heel".into(),
+                    time: time.to_vec(),
+                    position_m: h,
+                },
+                PointTrajectory {
+                    name: "toe".into(),
+                    time: time.to_vec(),
+                    position_m: t,
+                },
+            ],
+        });
+    }
+    if feet.is_empty() {
+        return Err(PlannerError::Invalid(format!(
+            "model '{}' has neither calcn_r nor calcn_l: no foot to give the force plates' loads to",
+            model.name
+        )));
+    }
+    Ok(feet)
 }
 
 /// Peak residual force over peak net external force, and peak residual moment over

@@ -190,7 +190,34 @@ pub fn subject_models(
             ));
             Some((c.bytes, summary))
         }
-        None => None,
+        None => {
+            let text = format!(
+                "{} {} {}",
+                exercises::generic_model::GENERIC_LOWER_LIMB,
+                subject.height_m,
+                subject.mass_kg
+            );
+            match crate::calibration::calibrate_on_trials(
+                subject,
+                &ms_model,
+                text.as_bytes(),
+                cache,
+            )? {
+                Some(c) => {
+                    let summary = crate::calibration::apply(&mut ms_model, &c)?;
+                    notes.push(format!(
+                        "{}: {} muscles calibrated (mean 1 − R² of the moments {})",
+                        c.file.display(),
+                        summary.muscles.len(),
+                        c.cost
+                            .map(|(a, b)| format!("{a:.3} → {b:.3}"))
+                            .unwrap_or_default()
+                    ));
+                    Some((c.bytes, summary))
+                }
+                None => None,
+            }
+        }
     };
     let default_knee = parametric_knee(
         &atlas::parametric::ParametricKnee::embedded()?,
@@ -310,12 +337,17 @@ pub fn measured_templates(subject: &Subject) -> Result<Vec<exercises::template::
             mass_kg: Some(subject.mass_kg),
             ..Default::default()
         };
+        let emg = t
+            .emg
+            .as_ref()
+            .map(|p| msfe::io::sto::read_table(p))
+            .transpose()?;
         let imported = from_trial(
             TrialData {
                 kinematics: &kin,
                 loads: loads.as_ref(),
                 model: model.as_ref(),
-                emg: None,
+                emg: emg.as_ref(),
             },
             &settings,
         )?;

@@ -9,7 +9,7 @@ use planner::evaluate::EvaluationSettings;
 use planner::subject_models::{
     default_subject, subject_knee, subject_models, subject_templates, KneeSource,
 };
-use planner::validation::{in_vivo, passed, InVivoData};
+use planner::validation::{in_vivo, measured_subjects, passed, InVivoData};
 
 #[derive(Subcommand)]
 pub enum ValidateVerb {
@@ -35,10 +35,20 @@ pub struct InvivoArgs {
     /// Exit 1 if an activity or a template's residuals fall outside their bounds.
     #[arg(long)]
     strict: bool,
-    /// Print `{"activities": [...], "residuals": [...]}` (schema in
+    /// Print `{"activities": [...], "residuals": [...], "measured": [...]}` (schema in
     /// `planner/src/validation.rs`).
     #[arg(long)]
     json: bool,
+    /// Leave out the reference data's measured subjects (run when `$KNEEPLAN_REFDATA`, or
+    /// `../shared/data`, holds them).
+    #[arg(long, conflicts_with = "measured_only")]
+    no_measured: bool,
+    /// Only the reference data's measured subjects (not the subject's activities).
+    #[arg(long)]
+    measured_only: bool,
+    /// Cache file for the measured subjects' calibration and knee (default: none).
+    #[arg(long)]
+    cache: Option<PathBuf>,
 }
 
 pub fn run_cmd(verb: ValidateVerb) -> Result<ExitCode> {
@@ -68,10 +78,39 @@ fn invivo(args: &InvivoArgs) -> Result<ExitCode> {
         );
         b
     };
-    let report = in_vivo(&models, &templates, &data, &settings, &|name| {
-        pb.set_message(name.to_string());
-        pb.inc(1);
-    })?;
+    let mut report = if args.measured_only {
+        planner::validation::InVivoReport {
+            subject: subject.id.clone(),
+            activities: Vec::new(),
+            residuals: Vec::new(),
+            measured: Vec::new(),
+            sources: data.source.clone(),
+            tolerance: data.tolerance,
+        }
+    } else {
+        in_vivo(&models, &templates, &data, &settings, &|name| {
+            pb.set_message(name.to_string());
+            pb.inc(1);
+        })?
+    };
+    if !args.no_measured {
+        pb.set_message("measured subjects (calibration on walk36)");
+        let cache = args
+            .cache
+            .as_deref()
+            .map(planner::cache::Cache::open)
+            .transpose()?;
+        let work = std::env::temp_dir().join(format!("kneeplan-invivo-{}", std::process::id()));
+        let measured = measured_subjects(
+            &exercises::subject::refdata_root(),
+            &work,
+            &data,
+            &settings,
+            cache.as_ref(),
+        );
+        let _ = std::fs::remove_dir_all(&work);
+        report.measured = measured?;
+    }
     pb.finish_and_clear();
     let (ok_a, ok_r) = passed(&report);
     if args.json {
@@ -138,6 +177,39 @@ fn invivo(args: &InvivoArgs) -> Result<ExitCode> {
                     )
                 }
             );
+        }
+        if !report.measured.is_empty() {
+            say!("");
+            say!(
+                "{:<24} {:>8} {:>7} {:>8} {:>20} {:>13}  measured subject",
+                "trial",
+                "TF [BW]",
+                "medial",
+                "SO [BW]",
+                "solver",
+                "range [BW]"
+            );
+            for m in &report.measured {
+                say!(
+                    "{:<24} {:>8.2} {:>7.2} {:>8} {:>20} {:>6.2}–{:<6.2} {} ({}; {:.1} kg, {:.2} m{})",
+                    m.exercise,
+                    m.peak_tf_force_bw,
+                    m.medial_share,
+                    m.static_optimization
+                        .map(|s| format!("{:.2}", s.peak_tf_force_bw))
+                        .unwrap_or_else(|| "-".into()),
+                    m.muscle_solver,
+                    m.in_vivo.low,
+                    m.in_vivo.high,
+                    if m.passed { "ok" } else { "outside" },
+                    m.description,
+                    m.mass_kg,
+                    m.height_m,
+                    m.calibration_cost
+                        .map(|(a, b)| format!("; calibration 1 − R² {a:.2} → {b:.2}"))
+                        .unwrap_or_default()
+                );
+            }
         }
         say!("");
         say!(

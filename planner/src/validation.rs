@@ -205,6 +205,9 @@ pub struct InVivoReport {
     pub subject: String,
     pub activities: Vec<ActivityResult>,
     pub residuals: Vec<TemplateResiduals>,
+    /// The reference data's measured subjects through the same chain (empty without it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub measured: Vec<MeasuredResult>,
     /// The data file's papers.
     pub sources: Vec<Source>,
     pub tolerance: f64,
@@ -334,9 +337,167 @@ pub fn in_vivo(
         subject: models.subject.id.clone(),
         activities,
         residuals,
+        measured: Vec::new(),
         sources: data.source.clone(),
         tolerance: data.tolerance,
     })
+}
+
+/// A measured subject's walking trial through the same chain.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasuredResult {
+    pub subject: String,
+    /// The measured trial's template (`measured_<trial>`).
+    pub exercise: String,
+    pub description: String,
+    /// Body mass (the model's) [kg] and stature (its thigh over de Leva's 0.2425 H) [m].
+    pub mass_kg: f64,
+    pub height_m: f64,
+    pub peak_tf_force_bw: f64,
+    pub medial_share: f64,
+    pub muscle_solver: String,
+    pub has_emg: bool,
+    /// Mean 1 − R² of the calibration's moments, before and after (calibrated subjects).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration_cost: Option<(f64, f64)>,
+    pub static_optimization: Option<JointLoads>,
+    /// Level walking's in vivo range.
+    pub in_vivo: InVivoRange,
+    pub passed: bool,
+}
+
+/// Thigh length over stature in de Leva (1996)'s male sample (42.22 cm of 174.1 cm).
+pub const DE_LEVA_THIGH_FRACTION: f64 = 0.4222 / 1.741;
+
+/// A model's body mass [kg] and the stature its right thigh (hip to knee joint centre at the
+/// default pose) gives with [`DE_LEVA_THIGH_FRACTION`] [m].
+pub fn model_anthropometry(model: &msfe::ms::model::Model) -> Result<(f64, f64)> {
+    let mass: f64 = model.bodies.iter().map(|b| b.mass).sum();
+    let kin = msfe::ms::kinematics::Kinematics::new(model);
+    let mut poses = Vec::new();
+    kin.body_poses(model, &model.default_q(), &mut poses);
+    let at = |names: &[&str]| {
+        names
+            .iter()
+            .find_map(|n| model.body_id(n))
+            .map(|b| poses[b.index()].p)
+    };
+    match (at(&["femur_r"]), at(&["tibia_r", "tibia_proximal_r"])) {
+        (Some(h), Some(k)) => Ok((mass, (h - k).norm() / DE_LEVA_THIGH_FRACTION)),
+        _ => Err(PlannerError::Invalid(format!(
+            "model '{}': no femur_r and tibia_r (or tibia_proximal_r) to measure the thigh",
+            model.name
+        ))),
+    }
+}
+
+/// The reference data's measured subjects with EMG through the joint-level stages: CEINMS-RT's
+/// subject 06 (Gait2392), calibrated automatically on its 3.6 km/h treadmill trial (walk36)
+/// and evaluated on its 4.5 km/h trial (walk45), which the calibration never saw. Files the
+/// chain needs (an ExternalLoads for the trials' ground reactions, the subject file) are
+/// written into `work`. `None` without the reference data.
+pub fn measured_subjects(
+    root: &Path,
+    work: &Path,
+    data: &InVivoData,
+    settings: &EvaluationSettings,
+    cache: Option<&crate::cache::Cache>,
+) -> Result<Vec<MeasuredResult>> {
+    let c = root.join("ceinms-rt-lowerlimbmodel");
+    if !c.is_dir() {
+        return Ok(Vec::new());
+    }
+    // The subject file written in `work` names the data by absolute paths.
+    let c = std::fs::canonicalize(&c).unwrap_or(c);
+    let io = |p: &Path, e: std::io::Error| PlannerError::Io {
+        path: p.to_path_buf(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(work).map_err(|e| io(work, e))?;
+    let model_file = c.join("model/gait2392.osim");
+    let model = msfe::io::osim::read_osim(&model_file)?;
+    let (mass, height) = model_anthropometry(&model)?;
+    let mut trials = String::new();
+    for (name, calibrate) in [("walk36", true), ("walk45", false)] {
+        let d = c.join("data").join(name);
+        // The trials' XLD.mot: right foot `ground_force_*`, left `l_ground_force_*`.
+        let loads = work.join(format!("{name}_ext_loads.xml"));
+        let force = |side: &str, body: &str, p: &str| {
+            format!(
+                "<ExternalForce name=\"{side}\"><applied_to_body>{body}</applied_to_body><force_expressed_in_body>ground</force_expressed_in_body><point_expressed_in_body>ground</point_expressed_in_body><force_identifier>{p}ground_force_v</force_identifier><point_identifier>{p}ground_force_p</point_identifier><torque_identifier>{p}ground_torque_</torque_identifier></ExternalForce>"
+            )
+        };
+        let xml = format!(
+            "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\"><ExternalLoads name=\"{name}\"><objects>{}{}</objects><groups/><datafile>{}</datafile></ExternalLoads></OpenSimDocument>\n",
+            force("right", "calcn_r", ""),
+            force("left", "calcn_l", "l_"),
+            d.join("XLD.mot").display()
+        );
+        std::fs::write(&loads, xml).map_err(|e| io(&loads, e))?;
+        trials.push_str(&format!(
+            "\n[[trial]]\nname = {name:?}\nexercise = \"level_walking\"\nik = {:?}\nexternal_loads = {:?}\nemg = {:?}\n",
+            d.join("ik.sto").display().to_string(),
+            loads.display().to_string(),
+            d.join("emgFilt.sto").display().to_string(),
+        ));
+        // Inverse dynamics only where the calibration is to fit.
+        if calibrate {
+            trials.push_str(&format!(
+                "id = {:?}\n",
+                d.join("id.sto").display().to_string()
+            ));
+        }
+    }
+    let file = work.join("ceinms_s06.toml");
+    let text = format!(
+        "# CEINMS-RT subject 06 (written by kneeplan validate invivo)\nschema_version = 1\nid = \"ceinms_s06\"\nside = \"right\"\nmass_kg = {mass}\nheight_m = {height}\nmodel = {:?}\n{trials}",
+        model_file.display().to_string()
+    );
+    std::fs::write(&file, text).map_err(|e| io(&file, e))?;
+    let subject = exercises::subject::Subject::load(&file, &exercises::library::names())?;
+    let (entry, _) = crate::subject_models::subject_knee(
+        &subject,
+        &crate::subject_models::KneeSource::Parametric,
+        cache,
+    )?;
+    let models = crate::subject_models::subject_models(&subject, entry, cache)?;
+    let templates = crate::subject_models::measured_templates(&subject)?;
+    let t = templates
+        .iter()
+        .find(|t| t.name == "measured_walk45")
+        .ok_or_else(|| PlannerError::Invalid("walk45 did not import as a template".into()))?;
+    let dose = t.resolve_dose(&Dose::new())?;
+    let j = joint_stages(&models, t, &dose, settings, &mut Diagnostics::default())?;
+    let (peak, share) = j.knee.peak_tf();
+    let tf = peak / j.knee.body_weight_n;
+    let walking = data
+        .activity
+        .iter()
+        .find(|a| a.exercise == "level_walking")
+        .ok_or_else(|| {
+            PlannerError::Invalid(format!("{IN_VIVO_PATH}: no level_walking activity"))
+        })?;
+    let range = data.range(walking);
+    Ok(vec![MeasuredResult {
+        subject: subject.id.clone(),
+        exercise: t.name.clone(),
+        description:
+            "CEINMS-RT subject 06, treadmill 4.5 km/h (walk45), calibrated on 3.6 km/h (walk36)"
+                .into(),
+        mass_kg: mass,
+        height_m: height,
+        peak_tf_force_bw: tf,
+        medial_share: share,
+        muscle_solver: j.summary.solver.clone(),
+        has_emg: j.summary.has_emg,
+        calibration_cost: models
+            .calibration
+            .as_ref()
+            .and_then(|c| Some((c.cost_before?, c.cost_after?))),
+        static_optimization: j.static_optimization,
+        passed: (range.low..=range.high).contains(&tf),
+        in_vivo: range,
+    }])
 }
 
 /// Counts of what passed: (activities, templates' residuals).
@@ -350,6 +511,23 @@ pub fn passed(r: &InVivoReport) -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_generic_model_measures_as_de_levas_reference_subject() {
+        // The generic model is de Leva's male reference subject: 73.0 kg, 1.741 m, a thigh of
+        // 0.4222 m; mass to the model file's 4 decimals per body.
+        let m = exercises::generic_model::scaled(1.741, 73.0).unwrap();
+        let (mass, height) = model_anthropometry(&m).unwrap();
+        assert!((mass - 73.0).abs() < 1e-2, "{mass}");
+        assert!((height - 1.741).abs() < 1e-3, "{height}");
+        // Scaled to another stature, the thigh follows.
+        let m = exercises::generic_model::scaled(1.60, 60.0).unwrap();
+        let (mass, height) = model_anthropometry(&m).unwrap();
+        assert!(
+            (mass - 60.0).abs() < 1e-2 && (height - 1.60).abs() < 2e-3,
+            "{mass} {height}"
+        );
+    }
 
     #[test]
     fn the_embedded_data_parses_and_names_its_papers() {

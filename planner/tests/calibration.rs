@@ -148,3 +148,67 @@ fn a_ceinms_xml_without_the_subjects_model_is_refused() {
         "{e}"
     );
 }
+
+#[test]
+fn a_subject_with_emg_trials_is_calibrated_on_them_once() {
+    let Some(data) = refdata() else { return };
+    let c = data.join("ceinms-rt-lowerlimbmodel");
+    let w = c.join("data/walk36");
+    let dir = tempfile::tempdir().unwrap();
+    // CEINMS-RT's subject 06 walking: coordinates, inverse dynamics and EMG envelopes, and
+    // no calibration file.
+    let text = format!(
+        "schema_version = 1\nid = \"s06\"\nside = \"right\"\nmass_kg = 73.0\nheight_m = 1.75\nmodel = {:?}\n\n[[trial]]\nname = \"walk36\"\nik = {:?}\nid = {:?}\nemg = {:?}\n",
+        c.join("model/gait2392.osim").display().to_string(),
+        w.join("ik.sto").display().to_string(),
+        w.join("id.sto").display().to_string(),
+        w.join("emgFilt.sto").display().to_string(),
+    );
+    let p = dir.path().join("subject.toml");
+    std::fs::write(&p, text).unwrap();
+    let subject = load(&p);
+    let cache = planner::cache::Cache::open(&dir.path().join("cache.sqlite")).unwrap();
+    let (entry, _) = subject_knee(&subject, &KneeSource::Parametric, Some(&cache)).unwrap();
+    let m = subject_models(&subject, entry.clone(), Some(&cache)).unwrap();
+    let summary = m.calibration.clone().expect("calibrated on the EMG trial");
+    println!(
+        "{}: cost {:?} -> {:?}, {} muscles",
+        summary.file,
+        summary.cost_before,
+        summary.cost_after,
+        summary.muscles.len()
+    );
+    assert!(summary.cost_after.unwrap() < summary.cost_before.unwrap());
+    // The generic model's own muscles, each within the calibration's strength bounds.
+    let gas = summary
+        .muscles
+        .iter()
+        .find(|x| x.muscle == "gas_med_r")
+        .unwrap();
+    assert_eq!(gas.from, vec!["gas_med_r"]);
+    // The calibration keeps l_opt + l_ts (CEINMS's rule), so l_opt takes what l_ts gives.
+    for x in &summary.muscles {
+        assert!(
+            (0.5 - 1e-9..=2.5 + 1e-9).contains(&x.strength_factor),
+            "{x:?}"
+        );
+        assert!(
+            (0.85 - 1e-9..=1.15 + 1e-9).contains(&x.tendon_slack_length_factor),
+            "{x:?}"
+        );
+        let i = m.ms_model.muscle_index(&x.muscle).unwrap();
+        let p = &m.ms_model.muscles[i].params;
+        let (lo, lt) = (p.optimal_fiber_length(), p.tendon_slack_length());
+        let before = lo / x.optimal_fiber_length_factor + lt / x.tendon_slack_length_factor;
+        assert!((lo + lt - before).abs() < 1e-9, "{x:?}");
+    }
+    // Kept in the cache: once.
+    let rows: i64 = cache
+        .connection()
+        .query_row("SELECT COUNT(*) FROM calibrations", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(rows, 1);
+    let again = subject_models(&subject, entry, Some(&cache)).unwrap();
+    assert_eq!(again.calibration, m.calibration);
+    assert_eq!(again.key, m.key);
+}

@@ -410,4 +410,58 @@ mod emg_assisted {
         );
         assert!(e.r2 >= 0.9 && e.rmse <= 0.1 * e.peak, "{e:?}");
     }
+
+    /// A subject made from the model alone (its muscles, De Groote's curves, CEINMS-RT's
+    /// electrode map) calibrates on walk36 and tracks walk45 as the shipped subject does.
+    #[test]
+    fn a_subject_made_from_the_model_calibrates_and_tracks_unseen_walk45() {
+        let Some(d) = refdata() else { return };
+        let c = d.join("ceinms-rt-lowerlimbmodel");
+        let xml = read_ceinms_subject(&c.join("data/gait2392_simbody_marker_ankle_knee_hip_r.xml"))
+            .unwrap();
+        let model_file = c.join("model/gait2392.osim");
+        let model = msfe::io::osim::read_osim(&model_file).unwrap();
+        let dofs: Vec<String> = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let base = msfe::ms::emg_subject::subject_from_model(
+            &model_file,
+            &model,
+            &dofs,
+            xml.channels.clone(),
+        )
+        .unwrap();
+        // Every muscle CEINMS-RT's subject puts on a degree of freedom spans it here too.
+        for g in &xml.dofs {
+            let ours = base.dofs.iter().find(|x| x.name == g.name).unwrap();
+            for m in &g.muscles {
+                assert!(
+                    ours.muscles.contains(m),
+                    "{}: {m} missing from {:?}",
+                    g.name,
+                    ours.muscles
+                );
+            }
+        }
+        let walk36 =
+            emg::prepare_trial(&model, &base, &c.join("data/walk36"), 19.0, 24.0, &dofs).unwrap();
+        let settings = CalibrationSettings {
+            iterations: 5000,
+            ..Default::default()
+        };
+        let calibrated = emg::calibrate(&base, &[walk36], &settings).unwrap();
+        let rec = calibrated.calibration.clone().unwrap();
+        let after = knee(&calibrated, &d);
+        println!(
+            "from the model: {} muscles; walk36 cost {:.3} -> {:.3}; walk45 knee R² {:.3}, RMSE {:.1} N·m of peak {:.1}",
+            base.muscles.len(), rec.cost_before, rec.cost_after, after.r2, after.rmse, after.peak
+        );
+        assert!(rec.cost_after < rec.cost_before);
+        // The bounds the shipped subject meets: R² ≥ 0.9, RMSE ≤ 10 % of the peak moment.
+        assert!(
+            after.r2 >= 0.9 && after.rmse <= 0.1 * after.peak,
+            "{after:?}"
+        );
+    }
 }

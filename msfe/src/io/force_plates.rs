@@ -57,9 +57,11 @@
 //!
 //! # Feet
 //!
-//! Each stance goes to the foot whose points (heel and toe, say) pass nearest its mean CoP
-//! (weighted by the normal force): the distance, in the plate's plane, from the mean CoP to
-//! the polyline through the mean positions of the foot's points over the stance. A stance
+//! Each stance goes to the foot whose points (heel and toe, say) pass nearest its CoP: at
+//! each instant of the stance the foot is seen, the distance in the plate's plane from the CoP
+//! to the polyline through the foot's points, averaged with the normal force as weight (so a
+//! foot carried back by a treadmill's belt is followed, and a stance the markers see only in
+//! part is judged on that part). A stance
 //! farther than `max_foot_distance_m` from every foot is left unassigned and is not written.
 //! Where one foot stands on several plates at once their loads are combined into one with the
 //! same resultant and moment: on the plane `n̂ · x = h` shared by the plates (n̂ up),
@@ -367,7 +369,7 @@ pub struct GrfSettings {
     pub sign: ForceSign,
     /// The axes of the written files. Default: the lab's.
     pub output_axes: OutputAxes,
-    /// Largest distance from a stance's mean CoP to the nearest foot's heel–toe line for an
+    /// Largest mean distance from a stance's CoP to the nearest foot's heel–toe line for an
     /// assignment [m]. Default 0.15 m: the CoP lies under the foot, within half its width
     /// (about 5 cm) of that line, and markers on the shoe add a few centimetres. Bounds
     /// (0, ∞).
@@ -952,8 +954,8 @@ pub struct StanceAssignment {
     pub end_s: f64,
     /// Index into [`Assignment::feet`]; `None` when no foot is within the distance limit.
     pub foot: Option<usize>,
-    /// Per foot, the distance from the stance's mean CoP to its heel–toe line [m]; `None`
-    /// where none of its points was seen during the stance.
+    /// Per foot, the mean distance from the stance's CoP to its heel–toe line [m] (see the
+    /// module documentation); `None` where the foot was not seen during the stance.
     pub distances_m: Vec<Option<f64>>,
 }
 
@@ -993,6 +995,25 @@ impl fmt::Display for Assignment {
     }
 }
 
+/// Index of the sample of `time` (ascending) nearest `t`.
+fn nearest_sample(time: &[f64], t: f64) -> usize {
+    let i = time.partition_point(|x| *x < t);
+    match i {
+        0 => 0,
+        _ if i >= time.len() => time.len() - 1,
+        _ if t - time[i - 1] <= time[i] - t => i - 1,
+        _ => i,
+    }
+}
+
+/// A point's position at its sample nearest `t`, if seen and finite there.
+fn position_at(p: &PointTrajectory, t: f64) -> Option<Vector3<f64>> {
+    if p.time.is_empty() {
+        return None;
+    }
+    p.position_m[nearest_sample(&p.time, t)].filter(|x| x.iter().all(|v| v.is_finite()))
+}
+
 /// Distance from `q` to the segment `a`–`b`.
 fn segment_distance(q: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let ab = b - a;
@@ -1005,7 +1026,7 @@ fn segment_distance(q: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64
     (a + ab * t - q).norm()
 }
 
-/// Assigns each stance to the foot whose points pass nearest its mean CoP (see the module
+/// Assigns each stance to the foot whose points pass nearest its CoP (see the module
 /// documentation).
 pub fn assign_stances(gr: &GroundReactions, feet: &[Foot]) -> Result<Assignment> {
     let invalid = |m: String| MsfeError::Invalid(format!("{}: {m}", gr.path.display()));
@@ -1043,35 +1064,34 @@ pub fn assign_stances(gr: &GroundReactions, feet: &[Foot]) -> Result<Assignment>
         let plate = &gr.plates[s.plate].plate;
         let up = plate.up();
         let in_plane = |v: Vector3<f64>| v - up * v.dot(&up);
+        let loads = &gr.plates[s.plate];
         let distances_m: Vec<Option<f64>> = feet
             .iter()
             .map(|foot| {
-                let means: Vec<Vector3<f64>> = foot
-                    .points
-                    .iter()
-                    .filter_map(|p| {
-                        let seen: Vec<Vector3<f64>> = p
-                            .time
-                            .iter()
-                            .zip(&p.position_m)
-                            .filter(|(t, _)| **t >= s.start_s - 1e-9 && **t <= s.end_s + 1e-9)
-                            .filter_map(|(_, x)| (*x).filter(|x| x.iter().all(|v| v.is_finite())))
-                            .collect();
-                        (!seen.is_empty())
-                            .then(|| seen.iter().sum::<Vector3<f64>>() / seen.len() as f64)
-                    })
-                    .map(|m| in_plane(m - s.mean_cop_m))
-                    .collect();
-                match means.len() {
-                    0 => None,
-                    1 => Some(means[0].norm()),
-                    _ => Some(
-                        means
+                // At each instant the foot is seen: the CoP's distance from its polyline.
+                let (mut sum, mut weight) = (0.0, 0.0);
+                for &t in &foot.points[0].time {
+                    if t < s.start_s - 1e-9 || t > s.end_s + 1e-9 {
+                        continue;
+                    }
+                    let at: Option<Vec<Vector3<f64>>> =
+                        foot.points.iter().map(|p| position_at(p, t)).collect();
+                    let Some(at) = at else { continue };
+                    let k = nearest_sample(&gr.time, t).clamp(s.first, s.last);
+                    let w = loads.force_n[k].dot(&up).max(0.0);
+                    let rel: Vec<Vector3<f64>> =
+                        at.iter().map(|x| in_plane(x - loads.cop_m[k])).collect();
+                    let d = match rel.len() {
+                        1 => rel[0].norm(),
+                        _ => rel
                             .windows(2)
                             .map(|w| segment_distance(&Vector3::zeros(), &w[0], &w[1]))
                             .fold(f64::INFINITY, f64::min),
-                    ),
+                    };
+                    sum += w * d;
+                    weight += w;
                 }
+                (weight > 0.0).then(|| sum / weight)
             })
             .collect();
         let nearest = distances_m

@@ -231,6 +231,27 @@ pub fn prepare_trial(
             env.remove(0)
         }
     };
+    let name = dir
+        .file_name()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    prepare_tables(model, subject, &name, &ik, &id, &emg, t0, t1, dofs)
+}
+
+/// [`prepare_trial`] on tables already read: coordinates `ik`, inverse dynamics `id` and EMG
+/// envelopes `emg` (normalised, one column per channel the subject names).
+#[allow(clippy::too_many_arguments)]
+pub fn prepare_tables(
+    model: &Model,
+    subject: &EmgSubject,
+    name: &str,
+    ik: &Table,
+    id: &Table,
+    emg: &Table,
+    t0: f64,
+    t1: f64,
+    dofs: &[String],
+) -> Result<PreparedTrial> {
     let dofs: Vec<String> = if dofs.is_empty() {
         subject.dofs.iter().map(|d| d.name.clone()).collect()
     } else {
@@ -275,7 +296,7 @@ pub fn prepare_trial(
     let start = (t0 - PREROLL_S).max(ik.time[0]).max(emg.time[0]);
     let motion = Motion::from_table(
         model,
-        &ik,
+        ik,
         MotionSettings {
             lowpass_hz: -1.0,
             acceleration: AccelerationMethod::SplineOfSpeeds,
@@ -428,10 +449,7 @@ pub fn prepare_trial(
         }
     }
     Ok(PreparedTrial {
-        name: dir
-            .file_name()
-            .map(|s| s.to_string_lossy().to_string())
-            .unwrap_or_default(),
+        name: name.to_string(),
         time,
         dt,
         preroll,

@@ -4,6 +4,7 @@ pub mod activation;
 pub mod coordinate_limit_force;
 pub mod emg;
 pub mod emg_assisted;
+pub mod emg_subject;
 pub mod filter;
 pub mod fluit_2014;
 pub mod function;

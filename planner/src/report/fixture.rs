@@ -413,6 +413,9 @@ fn session() -> crate::session::SessionSummary {
             marker_rms_max_mm: 23.6,
             residual_force_ratio: Some(0.2),
             residual_moment_ratio: Some(0.004),
+            emg_channels: vec!["med_gas_r".into(), "soleus_r".into()],
+            emg_processed: true,
+            plate_stances: vec!["plate 1, 0.618–1.408 s: r (r 0.026 m, l 0.411 m)".into()],
             ..Default::default()
         }],
         reused: false,

@@ -266,6 +266,7 @@ fn lab_session(doc: &mut Doc, s: &crate::session::SessionSummary) {
         "marker RMS worst [mm]",
         "residual force / peak force (≤ 0.05)",
         "residual moment / (pelvis height × peak force) (≤ 0.01)",
+        "EMG channels",
     ]);
     t.caption = Some("Tracked trials".to_string());
     let ratio = |x: Option<f64>, bound: f64| match x {
@@ -281,9 +282,43 @@ fn lab_session(doc: &mut Doc, s: &crate::session::SessionSummary) {
             Cell::Num(tr.marker_rms_max_mm),
             ratio(tr.residual_force_ratio, 0.05),
             ratio(tr.residual_moment_ratio, 0.01),
+            Cell::text(if tr.emg_channels.is_empty() {
+                "—".to_string()
+            } else {
+                format!(
+                    "{}{}",
+                    tr.emg_channels.join(", "),
+                    if tr.emg_processed {
+                        " (envelopes of raw EMG)"
+                    } else {
+                        ""
+                    }
+                )
+            }),
         ]);
     }
     doc.table(&t);
+    let plates: Vec<&crate::session::TrialSummary> = s
+        .trials
+        .iter()
+        .filter(|t| !t.plate_stances.is_empty())
+        .collect();
+    if !plates.is_empty() {
+        let mut t = Table::new([
+            "trial",
+            "force-plate stance → foot (mean CoP distance to each foot)",
+        ]);
+        t.caption = Some("Force plates".to_string());
+        for tr in plates {
+            for line in &tr.plate_stances {
+                t.row(vec![
+                    Cell::text(tr.name.as_str()),
+                    Cell::text(line.as_str()),
+                ]);
+            }
+        }
+        doc.table(&t);
+    }
 }
 
 fn ranking_section(doc: &mut Doc, plan: &PlanOutput, ranked: &[&crate::plan::RankEntry]) {
@@ -907,6 +942,8 @@ mod tests {
         assert_eq!(rank, Some("1"));
         // The lab session of subject 1: its trial, and a residual beyond Hicks's bound flagged.
         assert!(html.contains("From the lab session") && html.contains("lab/&lt;s&amp;1&gt;"));
+        assert!(html.contains("Force plates") && html.contains("plate 1, 0.618–1.408 s: r"));
+        assert!(html.contains("med_gas_r, soleus_r (envelopes of raw EMG)"));
         assert!(html.contains("EMG calibration") && html.contains("med_gas_r"));
         assert!(
             html.contains("<span class=\"b warn\">0.200</span>"),
