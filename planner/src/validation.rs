@@ -391,11 +391,11 @@ pub fn model_anthropometry(model: &msfe::ms::model::Model) -> Result<(f64, f64)>
     }
 }
 
-/// The reference data's measured subjects with EMG through the joint-level stages: CEINMS-RT's
-/// subject 06 (Gait2392), calibrated automatically on its 3.6 km/h treadmill trial (walk36)
-/// and evaluated on its 4.5 km/h trial (walk45), which the calibration never saw. Files the
-/// chain needs (an ExternalLoads for the trials' ground reactions, the subject file) are
-/// written into `work`. `None` without the reference data.
+/// The reference data's measured subjects through the joint-level stages: CEINMS-RT's subject
+/// 06 (Gait2392), calibrated automatically on its 3.6 km/h treadmill trial (walk36) and
+/// evaluated on its 4.5 km/h trial (walk45), which the calibration never saw. Files the chain
+/// needs (an ExternalLoads for its ground reactions, the subject file) are written into
+/// `work`. Empty without the reference data.
 pub fn measured_subjects(
     root: &Path,
     work: &Path,
@@ -403,10 +403,34 @@ pub fn measured_subjects(
     settings: &EvaluationSettings,
     cache: Option<&crate::cache::Cache>,
 ) -> Result<Vec<MeasuredResult>> {
-    let c = root.join("ceinms-rt-lowerlimbmodel");
-    if !c.is_dir() {
-        return Ok(Vec::new());
+    let mut out = Vec::new();
+    if root.join("ceinms-rt-lowerlimbmodel").is_dir() {
+        out.push(ceinms_subject(root, work, data, settings, cache)?);
     }
+    Ok(out)
+}
+
+/// Level walking's in vivo range.
+fn walking_range(data: &InVivoData) -> Result<InVivoRange> {
+    let walking = data
+        .activity
+        .iter()
+        .find(|a| a.exercise == "level_walking")
+        .ok_or_else(|| {
+            PlannerError::Invalid(format!("{IN_VIVO_PATH}: no level_walking activity"))
+        })?;
+    Ok(data.range(walking))
+}
+
+/// CEINMS-RT's subject 06 (see [`measured_subjects`]).
+fn ceinms_subject(
+    root: &Path,
+    work: &Path,
+    data: &InVivoData,
+    settings: &EvaluationSettings,
+    cache: Option<&crate::cache::Cache>,
+) -> Result<MeasuredResult> {
+    let c = root.join("ceinms-rt-lowerlimbmodel");
     // The subject file written in `work` names the data by absolute paths.
     let c = std::fs::canonicalize(&c).unwrap_or(c);
     let io = |p: &Path, e: std::io::Error| PlannerError::Io {
@@ -470,15 +494,8 @@ pub fn measured_subjects(
     let j = joint_stages(&models, t, &dose, settings, &mut Diagnostics::default())?;
     let (peak, share) = j.knee.peak_tf();
     let tf = peak / j.knee.body_weight_n;
-    let walking = data
-        .activity
-        .iter()
-        .find(|a| a.exercise == "level_walking")
-        .ok_or_else(|| {
-            PlannerError::Invalid(format!("{IN_VIVO_PATH}: no level_walking activity"))
-        })?;
-    let range = data.range(walking);
-    Ok(vec![MeasuredResult {
+    let range = walking_range(data)?;
+    Ok(MeasuredResult {
         subject: subject.id.clone(),
         exercise: t.name.clone(),
         description:
@@ -497,7 +514,7 @@ pub fn measured_subjects(
         static_optimization: j.static_optimization,
         passed: (range.low..=range.high).contains(&tf),
         in_vivo: range,
-    }])
+    })
 }
 
 /// Counts of what passed: (activities, templates' residuals).
