@@ -127,17 +127,16 @@ fn invivo(args: &InvivoArgs) -> Result<ExitCode> {
         );
         for a in &report.activities {
             say!(
-                "{:<24} {:>8.2} {:>7.2} {:>8} {:>20} {:>6.2}–{:<6.2} {}",
-                a.exercise,
-                a.peak_tf_force_bw,
-                a.medial_share,
-                a.static_optimization
-                    .map(|s| format!("{:.2}", s.peak_tf_force_bw))
-                    .unwrap_or_else(|| "-".into()),
-                a.muscle_solver,
-                a.in_vivo.low,
-                a.in_vivo.high,
-                if a.passed { "ok" } else { "outside" }
+                "{}",
+                load_row(
+                    &a.exercise,
+                    a.peak_tf_force_bw,
+                    a.medial_share,
+                    a.static_optimization.as_ref(),
+                    &a.muscle_solver,
+                    &a.in_vivo,
+                    a.passed
+                )
             );
         }
         say!("");
@@ -191,17 +190,16 @@ fn invivo(args: &InvivoArgs) -> Result<ExitCode> {
             );
             for m in &report.measured {
                 say!(
-                    "{:<24} {:>8.2} {:>7.2} {:>8} {:>20} {:>6.2}–{:<6.2} {} ({}; {:.1} kg, {:.2} m{})",
-                    m.exercise,
-                    m.peak_tf_force_bw,
-                    m.medial_share,
-                    m.static_optimization
-                        .map(|s| format!("{:.2}", s.peak_tf_force_bw))
-                        .unwrap_or_else(|| "-".into()),
-                    m.muscle_solver,
-                    m.in_vivo.low,
-                    m.in_vivo.high,
-                    if m.passed { "ok" } else { "outside" },
+                    "{} ({}; {:.1} kg, {:.2} m{})",
+                    load_row(
+                        &m.exercise,
+                        m.peak_tf_force_bw,
+                        m.medial_share,
+                        m.static_optimization.as_ref(),
+                        &m.muscle_solver,
+                        &m.in_vivo,
+                        m.passed
+                    ),
                     m.description,
                     m.mass_kg,
                     m.height_m,
@@ -226,4 +224,29 @@ fn invivo(args: &InvivoArgs) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// One row of the load tables: peak TF, medial share, static optimisation's peak beside, the
+/// solver, the in vivo range and whether the peak is in it.
+fn load_row(
+    name: &str,
+    tf: f64,
+    medial: f64,
+    so: Option<&planner::plan::JointLoads>,
+    solver: &str,
+    range: &planner::validation::InVivoRange,
+    passed: bool,
+) -> String {
+    format!(
+        "{:<24} {:>8.2} {:>7.2} {:>8} {:>20} {:>6.2}–{:<6.2} {}",
+        name,
+        tf,
+        medial,
+        so.map(|s| format!("{:.2}", s.peak_tf_force_bw))
+            .unwrap_or_else(|| "-".into()),
+        solver,
+        range.low,
+        range.high,
+        if passed { "ok" } else { "outside" }
+    )
 }

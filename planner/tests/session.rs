@@ -8,6 +8,23 @@ use planner::session::prepare;
 
 fn session_file(dir: &Path, data: &Path, extra: &str) -> std::path::PathBuf {
     let d = data.join("opensim-models/Gait2354_Simbody");
+    let loads = format!(
+        "external_loads = \"{}\"",
+        d.join("subject01_walk1_grf.xml").display()
+    );
+    session_file_with(dir, data, "", &loads, extra)
+}
+
+/// subject01's session with `session_extra` in `[session]`, `loads` naming walk1's ground
+/// reactions and `extra` added to the trial.
+fn session_file_with(
+    dir: &Path,
+    data: &Path,
+    session_extra: &str,
+    loads: &str,
+    extra: &str,
+) -> std::path::PathBuf {
+    let d = data.join("opensim-models/Gait2354_Simbody");
     let text = format!(
         r#"schema_version = 1
 id = "subject01"
@@ -17,13 +34,14 @@ height_m = 1.80
 
 [session]
 scale_setup = "{d}/subject01_Setup_Scale.xml"
+{session_extra}
 
 [[session.trial]]
 name = "walk1"
 exercise = "level_walking"
 markers = "{d}/subject01_walk1.trc"
 ik_setup = "{d}/subject01_Setup_IK.xml"
-external_loads = "{d}/subject01_walk1_grf.xml"
+{loads}
 {extra}"#,
         d = d.display()
     );
@@ -273,19 +291,18 @@ fn a_trial_with_both_external_loads_and_force_plates_is_refused() {
         .to_string();
     assert!(e.contains("'walk1'") && e.contains("force_plates"), "{e}");
     // Plate settings out of their bounds are named.
-    let text = std::fs::read_to_string(&file)
-        .unwrap()
-        .replace("force_plates = ", "emg_unused = ")
-        .replace(
-            "[session]\n",
-            "[session]\nplates = { threshold_n = -1.0 }\n",
-        );
-    let text = text
-        .lines()
-        .filter(|l| !l.starts_with("emg_unused"))
-        .collect::<Vec<_>>()
-        .join("\n");
-    std::fs::write(&file, text).unwrap();
+    let d = data.join("opensim-models/Gait2354_Simbody");
+    let loads = format!(
+        "external_loads = \"{}\"",
+        d.join("subject01_walk1_grf.xml").display()
+    );
+    let file = session_file_with(
+        dir.path(),
+        &data,
+        "plates = { threshold_n = -1.0 }",
+        &loads,
+        "",
+    );
     let e = prepare(&file, &dir.path().join("work"))
         .unwrap_err()
         .to_string();
@@ -299,31 +316,19 @@ fn a_trial_with_both_external_loads_and_force_plates_is_refused() {
 fn force_plates_that_miss_the_trials_time_are_refused() {
     let Some(data) = refdata() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let d = data.join("opensim-models/Gait2354_Simbody");
     // subject01's markers (0.4–1.6 s) with another recording's plates (ezc3d's Qualisys
     // sample, 3.52–5.22 s, Z up).
-    let text = format!(
-        r#"schema_version = 1
-id = "subject01"
-side = "right"
-mass_kg = 72.6
-height_m = 1.80
-
-[session]
-scale_setup = "{d}/subject01_Setup_Scale.xml"
-plates = {{ output_axes = ["x", "z", "-y"] }}
-
-[[session.trial]]
-name = "walk1"
-markers = "{d}/subject01_walk1.trc"
-ik_setup = "{d}/subject01_Setup_IK.xml"
-force_plates = "{q}"
-"#,
-        d = d.display(),
-        q = data.join("ezc3d-samples/Qualisys.c3d").display()
+    let plates = format!(
+        "force_plates = \"{}\"",
+        data.join("ezc3d-samples/Qualisys.c3d").display()
     );
-    let file = dir.path().join("session.toml");
-    std::fs::write(&file, text).unwrap();
+    let file = session_file_with(
+        dir.path(),
+        &data,
+        r#"plates = { output_axes = ["x", "z", "-y"] }"#,
+        &plates,
+        "",
+    );
     let work = dir.path().join("work");
     let e = prepare(&file, &work).unwrap_err().to_string();
     assert!(
