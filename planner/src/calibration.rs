@@ -229,6 +229,48 @@ pub fn apply(model: &mut Model, c: &Calibration) -> Result<CalibrationSummary> {
 /// (Pizzolato et al. 2015); 5 s is about four strides.
 pub const TRIAL_WINDOW_S: f64 = 5.0;
 
+/// The subject's trials a calibration fits: those with EMG and inverse dynamics.
+fn calibration_trials(
+    subject: &exercises::subject::Subject,
+) -> Vec<(&exercises::subject::MeasuredTrial, &PathBuf, &PathBuf)> {
+    subject
+        .trials
+        .iter()
+        .filter_map(|t| Some((t, t.emg.as_ref()?, t.id.as_ref()?)))
+        .collect()
+}
+
+/// The cache key of [`calibrate_on_trials`]: the model, the subject's size and side, the
+/// settings, the code version and the bytes of every trial file it reads.
+pub fn calibration_key(
+    subject: &exercises::subject::Subject,
+    model_text: &[u8],
+    settings: &msfe::ms::emg_assisted::CalibrationSettings,
+) -> Result<String> {
+    let read = |p: &Path| {
+        std::fs::read(p).map_err(|e| PlannerError::Io {
+            path: p.to_path_buf(),
+            message: e.to_string(),
+        })
+    };
+    let mut parts: Vec<Vec<u8>> = vec![
+        model_text.to_vec(),
+        format!(
+            "{} {} {:?} {:?} {TRIAL_WINDOW_S}",
+            subject.height_m, subject.mass_kg, subject.side, settings
+        )
+        .into_bytes(),
+        crate::evaluate::code_version().into_bytes(),
+    ];
+    for (t, e, i) in calibration_trials(subject) {
+        parts.push(read(&t.ik)?);
+        parts.push(read(e)?);
+        parts.push(read(i)?);
+    }
+    let refs: Vec<&[u8]> = parts.iter().map(|p| p.as_slice()).collect();
+    Ok(crate::evaluate::digest(&refs))
+}
+
 /// Calibrates `model` (kneeplan's generic model scaled to the subject) on the subject's
 /// measured trials that have EMG and inverse dynamics, when the subject names no calibration
 /// of its own: the hip flexion, knee and ankle of the subject's side, the muscles that span
@@ -243,39 +285,14 @@ pub fn calibrate_on_trials(
     model: &Model,
     model_text: &[u8],
     cache: Option<&crate::cache::Cache>,
+    settings: &msfe::ms::emg_assisted::CalibrationSettings,
 ) -> Result<Option<Calibration>> {
-    use msfe::ms::emg_assisted::{self as emg, CalibrationSettings, PREROLL_S};
-    let trials: Vec<_> = subject
-        .trials
-        .iter()
-        .filter_map(|t| Some((t, t.emg.as_ref()?, t.id.as_ref()?)))
-        .collect();
+    use msfe::ms::emg_assisted::{self as emg, PREROLL_S};
+    let trials = calibration_trials(subject);
     if trials.is_empty() {
         return Ok(None);
     }
-    let read = |p: &Path| {
-        std::fs::read(p).map_err(|e| PlannerError::Io {
-            path: p.to_path_buf(),
-            message: e.to_string(),
-        })
-    };
-    let settings = CalibrationSettings::default();
-    let mut parts: Vec<Vec<u8>> = vec![
-        model_text.to_vec(),
-        format!(
-            "{} {} {:?} {:?} {TRIAL_WINDOW_S}",
-            subject.height_m, subject.mass_kg, subject.side, settings
-        )
-        .into_bytes(),
-        crate::evaluate::code_version().into_bytes(),
-    ];
-    for (t, e, i) in &trials {
-        parts.push(read(&t.ik)?);
-        parts.push(read(e)?);
-        parts.push(read(i)?);
-    }
-    let refs: Vec<&[u8]> = parts.iter().map(|p| p.as_slice()).collect();
-    let key = crate::evaluate::digest(&refs);
+    let key = calibration_key(subject, model_text, settings)?;
     let file = PathBuf::from(format!(
         "calibration of the generic model on {}'s trials ({})",
         subject.id,
@@ -355,7 +372,7 @@ pub fn calibrate_on_trials(
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let calibrated = emg::calibrate(&base, &prepared, &settings)?;
+    let calibrated = emg::calibrate(&base, &prepared, settings)?;
     let text =
         toml::to_string_pretty(&calibrated).map_err(|e| PlannerError::Invalid(e.to_string()))?;
     if let Some(c) = cache {

@@ -159,7 +159,18 @@ pub fn subject_summary(subject: &Subject, default: bool) -> SubjectSummary {
     }
 }
 
-/// The models of `subject` with `entry` as its knee (generated knees kept in `cache`).
+/// What the generic model scaled to `subject` is made from (its calibration's cache key).
+pub fn generic_model_text(subject: &Subject) -> String {
+    format!(
+        "{} {} {}",
+        exercises::generic_model::GENERIC_LOWER_LIMB,
+        subject.height_m,
+        subject.mass_kg
+    )
+}
+
+/// The models of `subject` with `entry` as its knee (generated knees kept in `cache`; so is an
+/// EMG calibration made from its trials).
 pub fn subject_models(
     subject: &Subject,
     entry: Entry,
@@ -191,17 +202,12 @@ pub fn subject_models(
             Some((c.bytes, summary))
         }
         None => {
-            let text = format!(
-                "{} {} {}",
-                exercises::generic_model::GENERIC_LOWER_LIMB,
-                subject.height_m,
-                subject.mass_kg
-            );
             match crate::calibration::calibrate_on_trials(
                 subject,
                 &ms_model,
-                text.as_bytes(),
+                generic_model_text(subject).as_bytes(),
                 cache,
+                &msfe::ms::emg_assisted::CalibrationSettings::default(),
             )? {
                 Some(c) => {
                     let summary = crate::calibration::apply(&mut ms_model, &c)?;

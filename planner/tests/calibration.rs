@@ -168,17 +168,30 @@ fn a_subject_with_emg_trials_is_calibrated_on_them_once() {
     std::fs::write(&p, text).unwrap();
     let subject = load(&p);
     let cache = planner::cache::Cache::open(&dir.path().join("cache.sqlite")).unwrap();
-    let (entry, _) = subject_knee(&subject, &KneeSource::Parametric, Some(&cache)).unwrap();
-    let m = subject_models(&subject, entry.clone(), Some(&cache)).unwrap();
-    let summary = m.calibration.clone().expect("calibrated on the EMG trial");
-    println!(
-        "{}: cost {:?} -> {:?}, {} muscles",
-        summary.file,
-        summary.cost_before,
-        summary.cost_after,
-        summary.muscles.len()
-    );
-    assert!(summary.cost_after.unwrap() < summary.cost_before.unwrap());
+    let model = exercises::generic_model::scaled(subject.height_m, subject.mass_kg).unwrap();
+    let text = planner::subject_models::generic_model_text(&subject);
+    // A short annealing (the plan's default runs 30000 evaluations): the cost must still fall.
+    let short = msfe::ms::emg_assisted::CalibrationSettings {
+        iterations: 2000,
+        ..Default::default()
+    };
+    let calibrate = || {
+        planner::calibration::calibrate_on_trials(
+            &subject,
+            &model,
+            text.as_bytes(),
+            Some(&cache),
+            &short,
+        )
+        .unwrap()
+        .expect("calibrated on the EMG trial")
+    };
+    let c = calibrate();
+    let (before, after) = c.cost.unwrap();
+    println!("{}: cost {before:.3} -> {after:.3}", c.file.display());
+    assert!(after < before);
+    let mut carried = model.clone();
+    let summary = planner::calibration::apply(&mut carried, &c).unwrap();
     // The generic model's own muscles, each within the calibration's strength bounds.
     let gas = summary
         .muscles
@@ -196,19 +209,44 @@ fn a_subject_with_emg_trials_is_calibrated_on_them_once() {
             (0.85 - 1e-9..=1.15 + 1e-9).contains(&x.tendon_slack_length_factor),
             "{x:?}"
         );
-        let i = m.ms_model.muscle_index(&x.muscle).unwrap();
-        let p = &m.ms_model.muscles[i].params;
+        let i = carried.muscle_index(&x.muscle).unwrap();
+        let p = &carried.muscles[i].params;
         let (lo, lt) = (p.optimal_fiber_length(), p.tendon_slack_length());
         let before = lo / x.optimal_fiber_length_factor + lt / x.tendon_slack_length_factor;
         assert!((lo + lt - before).abs() < 1e-9, "{x:?}");
     }
     // Kept in the cache: once.
+    assert_eq!(calibrate().bytes, c.bytes);
     let rows: i64 = cache
         .connection()
         .query_row("SELECT COUNT(*) FROM calibrations", [], |r| r.get(0))
         .unwrap();
     assert_eq!(rows, 1);
-    let again = subject_models(&subject, entry, Some(&cache)).unwrap();
-    assert_eq!(again.calibration, m.calibration);
-    assert_eq!(again.key, m.key);
+    // The plan's models take the calibration stored under their key (here the short one, put
+    // where the default settings' would go) and carry it.
+    let key = planner::calibration::calibration_key(
+        &subject,
+        text.as_bytes(),
+        &msfe::ms::emg_assisted::CalibrationSettings::default(),
+    )
+    .unwrap();
+    cache
+        .put_calibration(&key, std::str::from_utf8(&c.bytes).unwrap())
+        .unwrap();
+    let (entry, _) = subject_knee(&subject, &KneeSource::Parametric, Some(&cache)).unwrap();
+    let m = subject_models(&subject, entry, Some(&cache)).unwrap();
+    assert_eq!(m.calibration.as_ref(), Some(&summary));
+    let f = |n: &str| {
+        carried.muscles[carried.muscle_index(n).unwrap()]
+            .params
+            .max_isometric_force()
+    };
+    assert!(
+        (m.ms_model.muscles[m.ms_model.muscle_index("gas_med_r").unwrap()]
+            .params
+            .max_isometric_force()
+            - f("gas_med_r"))
+        .abs()
+            < 1e-9
+    );
 }

@@ -13,6 +13,16 @@ const TITLE: &str = r#"font-size="12" font-weight="bold""#;
 const LABEL_END: &str = r#"text-anchor="end""#;
 const SMALL: &str = r#"font-size="9""#;
 
+/// The charts' default font size [px] (the `<svg>` element's).
+const FONT_PX: f64 = 11.0;
+
+/// Width of `text` set at `font_px` [px]: 0.6 em a character, an upper estimate for the
+/// sans-serif faces browsers substitute (Helvetica and DejaVu Sans average 0.50–0.55 em over
+/// lower-case text and underscores), so a label sized by it is not cut.
+pub fn text_width(text: &str, font_px: f64) -> f64 {
+    0.6 * font_px * text.chars().count() as f64
+}
+
 /// The colour of a value against its upper limit.
 fn ratio_colour(value: f64, upper: Option<f64>) -> &'static str {
     match upper {
@@ -42,9 +52,14 @@ pub struct Bar {
 /// (dashed green). Bars are green below 80 % of their limit, amber up to it, red above.
 pub fn hbars(title: &str, axis_label: &str, bars: &[Bar]) -> String {
     let row = 15.0;
-    let (ml, mt, mr, mb) = (170.0, 34.0, 56.0, 40.0);
+    // The left margin holds the longest label; the plot keeps its width.
+    let longest = bars
+        .iter()
+        .map(|b| text_width(&b.label, FONT_PX))
+        .fold(0.0, f64::max);
+    let (ml, mt, mr, mb) = ((longest + 12.0).max(60.0), 34.0, 56.0, 40.0);
     let height = mt + mb + row * bars.len().max(1) as f64;
-    let mut svg = Svg::new(500.0, height);
+    let mut svg = Svg::new(ml + 274.0 + mr, height);
     svg.title(title);
     svg.text(4.0, 14.0, title, TITLE);
     legend_limits(&mut svg, 4.0, 28.0);
@@ -206,7 +221,14 @@ impl LineChart<'_> {
         } else {
             ydom
         };
-        let margins = [58.0, 26.0, 12.0 + legend_w, 40.0];
+        // A few entries go on their own line under the title, many on the right.
+        let inline = legend_w == 0.0 && series.len() + hlines.len() > 0;
+        let margins = [
+            58.0,
+            if inline { 40.0 } else { 26.0 },
+            12.0 + legend_w,
+            40.0,
+        ];
         let mut plot = Plot::new(&svg, margins, xdom, ydom);
         plot.x = plot.x.nice(6);
         if !self.reversed {
@@ -254,14 +276,14 @@ impl LineChart<'_> {
                     .iter()
                     .map(|h| (h.label.as_str(), h.colour, h.dashed)),
             );
+        let mut inline_x = 4.0;
         for (i, (label, colour, dashed)) in entries.enumerate() {
             let (lx, ly) = if legend_w > 0.0 {
                 (self.width + 4.0, 34.0 + 13.0 * i as f64)
             } else {
-                (
-                    plot.left + 150.0 * i as f64 - 40.0 + self.width * 0.25,
-                    14.0,
-                )
+                let x = inline_x;
+                inline_x += 18.0 + text_width(label, 9.0) + 14.0;
+                (x, 29.0)
             };
             let dash = if dashed {
                 r#" stroke-dasharray="4,2""#
@@ -499,9 +521,13 @@ pub struct BoxRow {
 /// drawn as a dot (a strip, spread vertically by index), and each row's upper limit.
 pub fn box_strip(title: &str, axis_label: &str, rows: &[BoxRow]) -> String {
     let row = 18.0;
-    let (ml, mt, mr, mb) = (170.0, 34.0, 20.0, 40.0);
+    let longest = rows
+        .iter()
+        .map(|r| text_width(&r.label, FONT_PX))
+        .fold(0.0, f64::max);
+    let (ml, mt, mr, mb) = ((longest + 12.0).max(60.0), 34.0, 20.0, 40.0);
     let height = mt + mb + row * rows.len().max(1) as f64;
-    let mut svg = Svg::new(500.0, height);
+    let mut svg = Svg::new(ml + 310.0 + mr, height);
     svg.title(title);
     svg.text(4.0, 14.0, title, TITLE);
     svg.line(
@@ -662,6 +688,74 @@ mod tests {
             .collect();
         // Rank 1 is drawn highest (smallest y), rank 3 lowest.
         assert!(cy[0] < cy[2] && cy[2] < cy[1]);
+    }
+
+    /// The `(x, y, text)` of every `<text>` of an SVG.
+    fn texts(svg: &str) -> Vec<(f64, f64, String)> {
+        let doc = roxmltree::Document::parse(svg).unwrap();
+        doc.descendants()
+            .filter(|n| n.has_tag_name("text"))
+            .map(|n| {
+                let a = |k: &str| n.attribute(k).unwrap().parse::<f64>().unwrap();
+                (a("x"), a("y"), n.text().unwrap_or("").to_string())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn long_region_labels_fit_left_of_their_bars() {
+        let bars: Vec<Bar> = ["meniscus_superior_anterior_horn", "tibial_medial_central"]
+            .iter()
+            .map(|l| Bar {
+                label: l.to_string(),
+                value: 1.0,
+                upper: Some(2.0),
+                lower: None,
+            })
+            .collect();
+        let svg = hbars("peaks", "MPa", &bars);
+        svg_valid(&svg);
+        for (x, _, t) in texts(&svg) {
+            if t.contains('_') {
+                // Right-anchored at x: the label starts at x − its width, inside the image.
+                assert!(x - text_width(&t, FONT_PX) >= 0.0, "{t} at {x}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_few_legend_entries_sit_under_the_title_and_apart() {
+        let x = [0.0, 1.0];
+        let chart = LineChart {
+            title: "Peak contact pressure by dose, every region of the knee",
+            xlabel: "x",
+            ylabel: "y",
+            width: 480.0,
+            height: 220.0,
+            reversed: false,
+            markers: false,
+            zero: true,
+        };
+        let s: Vec<Series> = ["tibial_medial_central", "patellar_medial_facet"]
+            .iter()
+            .map(|l| Series {
+                label: l.to_string(),
+                x: &x,
+                y: &x,
+                colour: "#000000",
+            })
+            .collect();
+        let svg = chart.draw(&s, &[]);
+        let t = texts(&svg);
+        let title = t.iter().find(|(_, _, s)| s.starts_with("Peak")).unwrap();
+        let entries: Vec<_> = t.iter().filter(|(_, _, s)| s.contains('_')).collect();
+        assert_eq!(entries.len(), 2);
+        // On a line of their own below the title (12 px bold, baseline 14), left to right
+        // without overlapping one another.
+        for e in &entries {
+            assert!(e.1 - 9.0 >= title.1 + 3.0, "{e:?} under {title:?}");
+        }
+        assert!(entries[0].0 + text_width(&entries[0].2, 9.0) < entries[1].0 - 14.0);
     }
 
     #[test]
