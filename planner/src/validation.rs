@@ -446,18 +446,24 @@ fn ceinms_subject(
         let d = c.join("data").join(name);
         // The trials' XLD.mot: right foot `ground_force_*`, left `l_ground_force_*`.
         let loads = work.join(format!("{name}_ext_loads.xml"));
-        let force = |side: &str, body: &str, p: &str| {
-            format!(
-                "<ExternalForce name=\"{side}\"><applied_to_body>{body}</applied_to_body><force_expressed_in_body>ground</force_expressed_in_body><point_expressed_in_body>ground</point_expressed_in_body><force_identifier>{p}ground_force_v</force_identifier><point_identifier>{p}ground_force_p</point_identifier><torque_identifier>{p}ground_torque_</torque_identifier></ExternalForce>"
-            )
+        let force = |side: &str, body: &str, p: &str| msfe::io::external_loads::ExternalForceSpec {
+            name: side.into(),
+            applied_to_body: body.into(),
+            force_expressed_in_body: "ground".into(),
+            point_expressed_in_body: "ground".into(),
+            force_identifier: Some(format!("{p}ground_force_v")),
+            point_identifier: Some(format!("{p}ground_force_p")),
+            torque_identifier: Some(format!("{p}ground_torque_")),
         };
-        let xml = format!(
-            "<?xml version=\"1.0\" encoding=\"UTF-8\" ?>\n<OpenSimDocument Version=\"40000\"><ExternalLoads name=\"{name}\"><objects>{}{}</objects><groups/><datafile>{}</datafile></ExternalLoads></OpenSimDocument>\n",
-            force("right", "calcn_r", ""),
-            force("left", "calcn_l", "l_"),
-            d.join("XLD.mot").display()
-        );
-        std::fs::write(&loads, xml).map_err(|e| io(&loads, e))?;
+        msfe::io::external_loads::write_external_loads(
+            &loads,
+            name,
+            &[
+                force("right", "calcn_r", ""),
+                force("left", "calcn_l", "l_"),
+            ],
+            &d.join("XLD.mot").display().to_string(),
+        )?;
         trials.push_str(&format!(
             "\n[[trial]]\nname = {name:?}\nexercise = \"level_walking\"\nik = {:?}\nexternal_loads = {:?}\nemg = {:?}\n",
             d.join("ik.sto").display().to_string(),
