@@ -28,6 +28,16 @@ pub enum Side {
     Left,
 }
 
+impl Side {
+    /// The suffix of this side's bodies, joints and muscles in OpenSim models.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Side::Right => "_r",
+            Side::Left => "_l",
+        }
+    }
+}
+
 /// Named dimensions [mm], by the names users give in `--dims` files.
 pub type Dimensions = BTreeMap<String, f64>;
 

@@ -76,13 +76,6 @@ pub fn generic_knee_model() -> Result<(Model, JamContact)> {
     Ok((model, contact))
 }
 
-fn side_suffix(side: Side) -> &'static str {
-    match side {
-        Side::Right => "_r",
-        Side::Left => "_l",
-    }
-}
-
 /// The default parametric knee of `side` in the base model's atlas frame at the reference
 /// size: moved so that its `femoral_pole` lies at the origin. Generated once per side.
 fn reference_structures(side: Side) -> Result<&'static BTreeMap<String, TriMesh>> {
@@ -147,7 +140,7 @@ pub fn knee_model_on(
     let (mut model, contact) = generic_knee_model()?;
     scale_model(&mut model, factors);
     let s = factors.length;
-    let suffix = side_suffix(side);
+    let suffix = side.suffix();
     let meshes: Vec<jam::ContactMesh> = contact
         .meshes
         .into_iter()

@@ -130,6 +130,8 @@ pub struct MomentTracking {
 pub struct MuscleStage {
     /// Forces of every actuator by name [N or N·m].
     pub force: Table,
+    /// Activation of every muscle by name [-] (the solver's controls).
+    pub activation: Table,
     pub frames: usize,
     /// Frames whose solve failed [s].
     pub failed_times: Vec<f64>,
@@ -273,11 +275,8 @@ fn muscle_stage(
         }
         _ => {
             let run = static_optimization(trial, &so, step)?;
-            let nmus = m.muscles.iter().filter(|mu| mu.enabled).count();
-            let names: Vec<String> = run.activation.labels.clone();
-            let _ = nmus;
             (
-                names,
+                run.activation.labels.clone(),
                 run.frames,
                 Vec::new(),
                 BTreeMap::new(),
@@ -301,12 +300,22 @@ fn muscle_stage(
         "muscle and actuator forces (N or N·m)",
         keep.iter().map(|&c| labels[c].clone()).collect(),
     );
+    let muscles: Vec<usize> = (0..labels.len())
+        .filter(|&c| m.muscle_index(&labels[c]).is_some())
+        .collect();
+    let mut activation = Table::new(
+        "muscle activations",
+        muscles.iter().map(|&c| labels[c].clone()).collect(),
+    );
     for f in &frames {
         let row: Vec<f64> = keep.iter().map(|&c| f.forces[c]).collect();
         force.push_row(f.time, &row);
+        let row: Vec<f64> = muscles.iter().map(|&c| f.controls[c]).collect();
+        activation.push_row(f.time, &row);
     }
     Ok(MuscleStage {
         frames: frames.len(),
+        activation,
         moments: moment_tracking(m, &labels, &frames, settings),
         force,
         failed_times,

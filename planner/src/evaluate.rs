@@ -307,6 +307,11 @@ pub fn joint_stages(
         emg_rms_error: mean(ms.emg.iter().map(|t| t.rms_error)),
         emg_correlation: mean(ms.emg.iter().map(|t| t.correlation)),
         gains: ms.gains.clone(),
+        efforts: crate::strengthening::group_efforts(
+            &ms_trial.model,
+            &ms.activation,
+            models.subject.side.suffix(),
+        ),
     };
     diagnostics.knee_frames = knee.time.len();
     diagnostics.knee_failed_times_s = knee.failed_times.clone();

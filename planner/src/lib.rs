@@ -10,6 +10,7 @@ pub mod evaluate;
 #[cfg(test)]
 pub(crate) mod fixtures;
 pub mod limits;
+pub mod pf_contact;
 pub mod plan;
 pub mod planning;
 pub mod ranking;
@@ -20,6 +21,7 @@ pub mod safe_dose;
 pub mod session;
 pub mod slurm;
 pub mod stimulus;
+pub mod strengthening;
 pub mod studies;
 pub mod subject_models;
 pub mod surrogate;

@@ -20,13 +20,19 @@
 //!                   "lateral_force_bw": [...], "regions": { region: { metric: [...] } } },
 //!       "plateau": { "structure", "points_mm": [[x, y]], "triangles": [[a, b, c]],
 //!                    "peak_max_principal_stress_mpa": [...], "region": [...] } | null,
-//!       "diagnostics": { ... } } ],
+//!       "diagnostics": { ... },
+//!       "muscles": { "solver", "has_emg", "moments": [...], "emg_rms_error",
+//!                    "emg_correlation", "gains": {channel: gain},
+//!                    "efforts": {group: peak effort} }, ... } ],
 //!   "safe_doses": [ { "exercise", "dose", "margin", "limiting", "status",
 //!                     "surrogate_error", "evaluations": [hash] } ],
 //!   "ranking": [ { "rank", "exercise", "dose", "stimulus", "risk", "score", "reason" } ],
 //!   "routine": { "items": [ { "exercise", "dose", "repetitions", "minutes", "daily_activity" } ],
 //!                "total_minutes", "stimulus", "relaxed_stimulus", "damage": {region: fraction},
-//!                "over_allowance": {region: fraction}, "status" },
+//!                "over_allowance": {region: fraction},
+//!                "strengthening": { "group", "min_effort", "min_repetitions",
+//!                                   "efforts": {exercise: effort}, "training": [exercise],
+//!                                   "repetitions", "met", "note" }, "status" },
 //!   "settings": { ... }, "timings_s": { stage: seconds }, "notes": [ "..." ],
 //!   "decision": { "stimulate": [region], "degenerated": [region],
 //!                 "basis": { "exponent", "reference_activity", "reference_cycles",
@@ -214,6 +220,10 @@ pub struct MuscleSummary {
     pub emg_correlation: f64,
     /// Gain of each EMG channel.
     pub gains: BTreeMap<String, f64>,
+    /// Per muscle group of the knee's side: its peak effort over the cycle, the
+    /// force-weighted mean activation (`crate::strengthening`) [-].
+    #[serde(default)]
+    pub efforts: BTreeMap<String, f64>,
 }
 
 impl Default for MuscleSummary {
@@ -225,6 +235,7 @@ impl Default for MuscleSummary {
             emg_rms_error: 0.0,
             emg_correlation: 0.0,
             gains: BTreeMap::new(),
+            efforts: BTreeMap::new(),
         }
     }
 }
@@ -341,11 +352,37 @@ pub struct Routine {
     /// regions of `over_allowance`).
     pub damage: BTreeMap<String, f64>,
     /// region → damage over the allowance of the minimum daily activities alone, where that
-    /// exceeds 1: the routine adds nothing to these regions.
+    /// exceeds 1: the routine adds at most one allowance to these regions.
     #[serde(default)]
     pub over_allowance: BTreeMap<String, f64>,
+    /// The resistance-training goal's outcome (`crate::strengthening`), where the settings
+    /// have one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strengthening: Option<StrengtheningOutcome>,
     /// Solver status and the rounding's outcome.
     pub status: String,
+}
+
+/// What the routine did for its resistance-training goal.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StrengtheningOutcome {
+    /// The muscle group trained.
+    pub group: String,
+    /// The least effort that trains it [-], and the fewest repetitions a day.
+    pub min_effort: f64,
+    pub min_repetitions: u32,
+    /// Every exercise (not daily activity) of the routine's candidates → its peak effort of
+    /// the group at its safe dose [-].
+    pub efforts: BTreeMap<String, f64>,
+    /// The candidates that train the group (the goal counts their repetitions).
+    pub training: Vec<String>,
+    /// Repetitions a day of those candidates in the routine.
+    pub repetitions: u32,
+    /// Whether the routine meets the minimum.
+    pub met: bool,
+    /// Why not, where it does not.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub note: String,
 }
 
 /// The subject as the plan records it.

@@ -80,9 +80,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{PlannerError, Result};
 use crate::limits::{assess, regions_of};
-use crate::plan::{Evaluation, ResolvedLimit, Routine, RoutineItem};
+use crate::plan::{Evaluation, ResolvedLimit, Routine, RoutineItem, StrengtheningOutcome};
 use crate::ranking::Goals;
 use crate::stimulus::DailyStressStimulus;
+use crate::strengthening::Strengthening;
 
 /// The embedded routine settings.
 pub const DEFAULT_ROUTINE: &str = include_str!("../data/routine.toml");
@@ -147,6 +148,9 @@ pub struct RoutineSettings {
     pub fatigue: Fatigue,
     pub stimulus: DailyStressStimulus,
     pub exercises: ExerciseBounds,
+    /// The resistance-training goal; without it the routine has none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strengthening: Option<Strengthening>,
     #[serde(default, rename = "activity")]
     pub activities: Vec<Activity>,
 }
@@ -161,6 +165,13 @@ pub struct Candidate {
     pub daily_activity: bool,
     pub min_repetitions: u32,
     pub max_repetitions: u32,
+}
+
+impl Candidate {
+    /// The peak effort of muscle group `group` in a repetition, where the evaluation has it.
+    pub fn effort(&self, group: &str) -> Option<f64> {
+        self.evaluation.muscles.efforts.get(group).copied()
+    }
 }
 
 fn field(origin: &str, f: &str, message: String) -> PlannerError {
@@ -233,6 +244,9 @@ impl RoutineSettings {
             ));
         }
         self.stimulus.validate(o)?;
+        if let Some(g) = &self.strengthening {
+            g.validate(o)?;
+        }
         let m = self.exercises.max_repetitions;
         if !(1..=10000).contains(&m) {
             return Err(field(
@@ -320,6 +334,11 @@ pub struct Problem {
     pub set: Vec<f64>,
     /// K = N_ref [reference cycles]; 0 for linear.
     pub saturation: f64,
+    /// g_i: 1 where the variable trains the strengthening group (an exercise at least at the
+    /// group's least effort, [`crate::strengthening`]), else 0.
+    pub trains: Vec<f64>,
+    /// R: the fewest repetitions a day of the variables that train it; 0 for no such goal.
+    pub strength_min: f64,
 }
 
 /// ε: the objective's weight of a minute of the routine, against a target's f(S)/K (of order
@@ -366,6 +385,11 @@ impl Problem {
         self.time_s.iter().zip(n).map(|(a, b)| a * b).sum()
     }
 
+    /// Σ_i g_i n_i: the day's repetitions that train the strengthening group.
+    pub fn strength_of(&self, n: &[f64]) -> f64 {
+        self.trains.iter().zip(n).map(|(a, b)| a * b).sum()
+    }
+
     /// Per region, the daily damage bound over the allowance: the minimum activities' own
     /// damage plus the allowance of the prescription, 1 (module documentation).
     pub fn bounds(&self) -> Vec<f64> {
@@ -393,11 +417,17 @@ impl Problem {
 
     /// [`Self::feasible`] with the damage bounds given (rounding computes them once).
     fn within(&self, n: &[f64], bounds: &[f64]) -> bool {
+        self.meets(n, bounds, self.strength_min)
+    }
+
+    /// Every constraint with the damage bounds given and a strengthening minimum of `r`.
+    fn meets(&self, n: &[f64], bounds: &[f64], r: f64) -> bool {
         self.damage_of(n)
             .iter()
             .zip(bounds)
             .all(|(d, b)| *d <= b * (1.0 + FEASIBLE_REL))
             && self.time_of(n) <= self.budget_s * (1.0 + FEASIBLE_REL)
+            && self.strength_of(n) >= r * (1.0 - FEASIBLE_REL)
             && n.iter()
                 .zip(self.min.iter().zip(&self.max))
                 .all(|(x, (lo, hi))| *x >= *lo - FEASIBLE_REL && *x <= *hi + FEASIBLE_REL)
@@ -470,6 +500,13 @@ impl Problem {
         r.resize(nv, 0.0);
         a.push(r);
         b.push(self.budget_s / 60.0);
+        if self.strength_min > 0.0 {
+            // −Σ g_i n_i ≤ −R.
+            let mut r: Vec<f64> = self.trains.iter().map(|g| -g).collect();
+            r.resize(nv, 0.0);
+            a.push(r);
+            b.push(-self.strength_min);
+        }
         for i in 0..n {
             a.push(row(&[(i, 1.0)]));
             b.push(self.max[i]);
@@ -533,10 +570,18 @@ impl Problem {
             })
             .collect();
         let bounds = self.bounds();
+        self.meet_strength(&mut n, relaxed, &bounds);
         if !self.within(&n, &bounds) {
             return Err(PlannerError::Optimisation {
                 what: "daily routine (rounding)".into(),
-                status: "rounding down gives no feasible routine".into(),
+                status: if self.strength_of(&n) < self.strength_min * (1.0 - FEASIBLE_REL) {
+                    format!(
+                        "no whole repetitions meet the strengthening minimum of {} within the other constraints",
+                        self.strength_min
+                    )
+                } else {
+                    "rounding down gives no feasible routine".into()
+                },
             });
         }
         let cap: f64 = self.max.iter().sum::<f64>() + 1.0;
@@ -581,7 +626,7 @@ impl Problem {
                 } else {
                     n[i] - 1.0
                 };
-                if self.objective(&n) < f0 - 1e-12 {
+                if self.objective(&n) < f0 - 1e-12 || !self.within(&n, &bounds) {
                     n[i] = before;
                     break;
                 }
@@ -589,6 +634,32 @@ impl Problem {
         }
         // Whole, non-negative numbers below max ≤ 10000 (validated): exact as u32.
         Ok(n.iter().map(|x| x.max(0.0) as u32).collect())
+    }
+
+    /// Raises the rounded-down `n` to the strengthening minimum: the variables that train the
+    /// group in the order of their relaxed values (the largest first, then by index), each
+    /// raised a repetition at a time (a first set whole) while every other constraint holds.
+    fn meet_strength(&self, n: &mut [f64], relaxed: &[f64], bounds: &[f64]) {
+        let mut order: Vec<usize> = (0..n.len()).filter(|i| self.trains[*i] > 0.0).collect();
+        order.sort_by(|a, b| relaxed[*b].total_cmp(&relaxed[*a]).then(a.cmp(b)));
+        let short = |n: &[f64]| self.strength_of(n) < self.strength_min * (1.0 - FEASIBLE_REL);
+        for i in order {
+            while short(n) {
+                let step = if n[i] == 0.0 {
+                    self.set[i].max(1.0)
+                } else {
+                    1.0
+                };
+                if n[i] + step > self.max[i] {
+                    break;
+                }
+                n[i] += step;
+                if !self.meets(n, bounds, 0.0) {
+                    n[i] -= step;
+                    break;
+                }
+            }
+        }
     }
 }
 
@@ -672,6 +743,18 @@ pub fn problem(
             floor_s += t * c.min_repetitions as f64;
         }
     }
+    let trains: Vec<f64> = candidates
+        .iter()
+        .map(|c| match &settings.strengthening {
+            Some(g) if g.trains(c.daily_activity, c.effort(&g.group)) => 1.0,
+            _ => 0.0,
+        })
+        .collect();
+    // No goal where nothing trains the group (the routine says so).
+    let strength_min = match &settings.strengthening {
+        Some(g) if trains.iter().any(|t| *t > 0.0) => g.min_repetitions as f64,
+        _ => 0.0,
+    };
     Ok(Problem {
         stimulus,
         damage,
@@ -698,6 +781,8 @@ pub fn problem(
             })
             .collect(),
         saturation: settings.stimulus.reference_cycles,
+        trains,
+        strength_min,
     })
 }
 
@@ -710,9 +795,23 @@ pub fn compose(
     time_budget_min: f64,
     settings: &RoutineSettings,
 ) -> Result<Routine> {
-    let p = problem(candidates, limits, goals, time_budget_min, settings)?;
-    let (relaxed, status) = p.solve_relaxed()?;
-    let rounded = p.round(&relaxed)?;
+    let mut p = problem(candidates, limits, goals, time_budget_min, settings)?;
+    let solve = |p: &Problem| -> Result<(Vec<f64>, SolverStatus, Vec<u32>)> {
+        let (relaxed, status) = p.solve_relaxed()?;
+        let rounded = p.round(&relaxed)?;
+        Ok((relaxed, status, rounded))
+    };
+    // A strengthening minimum the other constraints leave no room for is dropped, and the
+    // routine says why.
+    let (solved, unmet) = match solve(&p) {
+        Ok(s) => (s, None),
+        Err(e) if p.strength_min > 0.0 => {
+            p.strength_min = 0.0;
+            (solve(&p)?, Some(e.to_string()))
+        }
+        Err(e) => return Err(e),
+    };
+    let (relaxed, status, rounded) = solved;
     let nf: Vec<f64> = rounded.iter().map(|n| *n as f64).collect();
     let relaxed_obj = p.objective(&relaxed);
     let obj = p.objective(&nf);
@@ -754,7 +853,12 @@ pub fn compose(
     } else {
         String::new()
     };
+    let strengthening = settings
+        .strengthening
+        .as_ref()
+        .map(|g| strengthening_outcome(g, candidates, &p, &nf, unmet));
     Ok(Routine {
+        strengthening,
         items,
         total_minutes: budget_minutes,
         stimulus: obj,
@@ -766,6 +870,51 @@ pub fn compose(
              {budget_minutes:.1} of {time_budget_min:.1} min budgeted, the daily activities' minimums {activity_minutes:.1} min{over}"
         ),
     })
+}
+
+/// What the routine did for the strengthening goal `g` (the problem `p` as solved, `n` the
+/// routine, `unmet` why the minimum was dropped).
+fn strengthening_outcome(
+    g: &Strengthening,
+    candidates: &[Candidate],
+    p: &Problem,
+    n: &[f64],
+    unmet: Option<String>,
+) -> StrengtheningOutcome {
+    let efforts: BTreeMap<String, f64> = candidates
+        .iter()
+        .filter(|c| !c.daily_activity)
+        .filter_map(|c| Some((c.exercise.clone(), c.effort(&g.group)?)))
+        .collect();
+    let training: Vec<String> = candidates
+        .iter()
+        .zip(&p.trains)
+        .filter(|(_, t)| **t > 0.0)
+        .map(|(c, _)| c.exercise.clone())
+        .collect();
+    let repetitions = p.strength_of(n).round() as u32;
+    let note = match unmet {
+        Some(why) => format!(
+            "the {} repetitions a day of exercises that train the {} could not be prescribed within the limits, the allowance and the budget ({why})",
+            g.min_repetitions, g.group
+        ),
+        None if training.is_empty() => format!(
+            "no exercise admitted to the routine reaches {:.0} % effort of the {}",
+            100.0 * g.min_effort,
+            g.group
+        ),
+        None => String::new(),
+    };
+    StrengtheningOutcome {
+        group: g.group.clone(),
+        min_effort: g.min_effort,
+        min_repetitions: g.min_repetitions,
+        efforts,
+        training,
+        met: note.is_empty() && repetitions >= g.min_repetitions,
+        repetitions,
+        note,
+    }
 }
 
 #[cfg(test)]
@@ -786,6 +935,8 @@ mod tests {
             max: vec![max, max],
             set: vec![1.0; 2],
             saturation: 0.0,
+            trains: vec![0.0; 2],
+            strength_min: 0.0,
         }
     }
 
@@ -834,6 +985,8 @@ mod tests {
             max: vec![20.0; 3],
             set: vec![1.0; 3],
             saturation: 0.0,
+            trains: vec![0.0; 3],
+            strength_min: 0.0,
         };
         let (x, _) = p.solve_relaxed().unwrap();
         assert!(
@@ -886,6 +1039,8 @@ mod tests {
             max: vec![1000.0; 2],
             set: vec![1.0; 2],
             saturation: 100.0,
+            trains: vec![0.0; 2],
+            strength_min: 0.0,
         };
         let (x, _) = p.solve_relaxed().unwrap();
         assert!(
@@ -932,6 +1087,8 @@ mod tests {
             max: vec![2000.0, 600.0, 600.0],
             set: vec![1.0; 3],
             saturation: 0.0,
+            trains: vec![0.0; 3],
+            strength_min: 0.0,
         };
         let over = p.over_allowance();
         assert_eq!(over.len(), 1);
@@ -953,6 +1110,110 @@ mod tests {
             (y[1] - 250.0).abs() < 1e-3 && (y[2] - 350.0).abs() < 1e-3,
             "{y:?}"
         );
+    }
+
+    #[test]
+    fn the_strengthening_minimum_by_hand() {
+        // max a (linear) s.t. time a + b ≤ 100 s, a, b ≤ 60, b ≥ 20 of the trainer b, which
+        // has no stimulus: a = 60 and b = 20 (the time term keeps b at its minimum), and the
+        // rounding keeps b's two sets of ten.
+        let mut p = lp([1.0, 0.0], [0.0, 0.0], [1.0, 1.0], 100.0, 60.0);
+        p.trains = vec![0.0, 1.0];
+        p.strength_min = 20.0;
+        p.set = vec![1.0, 10.0];
+        let (x, _) = p.solve_relaxed().unwrap();
+        // Interior point accuracy (tolerances 1e-12): far below one repetition.
+        assert!(
+            (x[0] - 60.0).abs() < 1e-5 && (x[1] - 20.0).abs() < 1e-5,
+            "{x:?}"
+        );
+        assert_eq!(p.round(&x).unwrap(), vec![60, 20]);
+        // From a relaxed point short of the minimum, rounding raises the trainer to it.
+        assert_eq!(p.round(&[60.0, 3.0]).unwrap(), vec![60, 20]);
+        // A budget of 15 s leaves no room for 20 repetitions: the solver says infeasible.
+        p.budget_s = 15.0;
+        assert!(p.solve_relaxed().is_err());
+        assert!(p.round(&[0.0, 15.0]).is_err());
+    }
+
+    #[test]
+    fn a_strengthening_minimum_without_room_is_dropped_and_said() {
+        let med = "tibial_medial_central";
+        let lat = "tibial_lateral_central";
+        let limits = LimitsTable::embedded()
+            .unwrap()
+            .resolve(&regions(&[med, lat]), &PatientLimits::default())
+            .unwrap();
+        let settings = RoutineSettings::embedded().unwrap();
+        let g = settings.strengthening.clone().unwrap();
+        let mut walk = evaluation(
+            "level_walking",
+            1.3,
+            &[
+                (lat, [1.0, 0.1, 0.02, 0.6, 3.0]),
+                (med, [2.0, 0.15, 0.03, 1.0, 6.0]),
+            ],
+        );
+        walk.repetition_s = 1.1;
+        walk.muscles.efforts = [(g.group.clone(), 0.9)].into();
+        let mut squat = evaluation(
+            "double_leg_squat",
+            90.0,
+            &[
+                (lat, [0.5, 0.1, 0.02, 0.3, 2.0]),
+                (med, [1.0, 0.1, 0.02, 0.5, 3.0]),
+            ],
+        );
+        squat.repetition_s = 3.0;
+        squat.muscles.efforts = [(g.group.clone(), g.min_effort + 0.1)].into();
+        let mut ext = evaluation(
+            "seated_knee_extension",
+            5.0,
+            &[
+                (lat, [0.6, 0.1, 0.02, 0.4, 1.5]),
+                (med, [1.0, 0.08, 0.01, 0.5, 3.0]),
+            ],
+        );
+        ext.repetition_s = 3.0;
+        ext.muscles.efforts = [(g.group.clone(), g.min_effort - 0.1)].into();
+        let cands = vec![
+            settings.exercise(&squat),
+            settings.exercise(&ext),
+            settings.activity(&walk).unwrap(),
+        ];
+        let goals = Goals {
+            stimulate: vec![lat.into()],
+            degenerated: vec![med.into()],
+            basis: Some(settings.stimulus.basis(&walk, &[lat.to_string()])),
+        };
+        // Walking saturates the target; the squat, which trains the group, is prescribed for
+        // the goal alone, at its minimum; walking does not count (a daily activity).
+        let r = compose(&cands, &limits, &goals, 30.0, &settings).unwrap();
+        let s = r.strengthening.as_ref().unwrap();
+        let squats = r.items.iter().find(|i| i.exercise == "double_leg_squat");
+        assert_eq!(
+            squats.map(|i| i.repetitions),
+            Some(g.min_repetitions),
+            "{r:?}"
+        );
+        assert!(
+            s.met && s.note.is_empty() && s.training == ["double_leg_squat"],
+            "{s:?}"
+        );
+        assert_eq!(s.repetitions, g.min_repetitions);
+        assert!((s.efforts["seated_knee_extension"] - (g.min_effort - 0.1)).abs() < 1e-12);
+        // 20 squats take 1 min: a budget of half a minute leaves no room, and the routine
+        // drops the goal and says why.
+        let r = compose(&cands, &limits, &goals, 0.5, &settings).unwrap();
+        let s = r.strengthening.as_ref().unwrap();
+        assert!(
+            !s.met && s.note.contains("could not be prescribed"),
+            "{s:?}"
+        );
+        assert!(r
+            .items
+            .iter()
+            .all(|i| i.daily_activity || i.repetitions < 20));
     }
 
     #[test]
@@ -1177,6 +1438,16 @@ mod tests {
                 "exercises.max_repetitions",
             ),
             ("min = 3000", "min = 20000", "activity[0].min"),
+            (
+                "min_effort = 0.4",
+                "min_effort = 1.5",
+                "strengthening.min_effort",
+            ),
+            (
+                "group = \"quadriceps\"",
+                "group = \"biceps\"",
+                "strengthening.group",
+            ),
             (
                 "metrics = [\"max_principal_stress_mpa\"",
                 "metrics = [\"stiffness\"",

@@ -1,4 +1,5 @@
-//! `kneeplan validate invivo`: the command over [`planner::validation`].
+//! `kneeplan validate invivo` and `kneeplan validate pf-contact`: the commands over
+//! [`planner::validation`] and [`planner::pf_contact`].
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,6 +26,32 @@ pub enum ValidateVerb {
   kneeplan validate invivo --json > invivo.json
   kneeplan validate invivo --subject patient.toml --strict")]
     Invivo(InvivoArgs),
+    /// The subject's patellofemoral contact area (and peak and mean pressure, force) at 0°,
+    /// 30° and 60° of flexion in the double-leg squat (the plan's joint-level stages on the
+    /// subject's knee), beside the open-MRI areas of Besier et al. (2005). Exit 0 once printed;
+    /// with `--strict`, 1 if an angle falls outside the agreement band or the area does not
+    /// rise with flexion.
+    #[command(after_help = "Examples:
+  kneeplan validate pf-contact
+  kneeplan validate pf-contact --atlas atlas/ --json")]
+    PfContact(PfContactArgs),
+}
+
+#[derive(Args)]
+pub struct PfContactArgs {
+    /// Subject file (default: the embedded default subject).
+    #[arg(long)]
+    subject: Option<PathBuf>,
+    /// An atlas (`kneeplan atlas build`): the subject's nearest entry, scaled, instead of the
+    /// parametric knee.
+    #[arg(long)]
+    atlas: Option<PathBuf>,
+    /// Exit 1 unless every angle agrees and the area rises with flexion.
+    #[arg(long)]
+    strict: bool,
+    /// Print the study as JSON (schema: `planner::pf_contact::PfContactStudy`).
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -54,7 +81,79 @@ pub struct InvivoArgs {
 pub fn run_cmd(verb: ValidateVerb) -> Result<ExitCode> {
     match verb {
         ValidateVerb::Invivo(args) => invivo(&args),
+        ValidateVerb::PfContact(args) => pf_contact(&args),
     }
+}
+
+fn pf_contact(args: &PfContactArgs) -> Result<ExitCode> {
+    let names = exercises::library::names();
+    let subject = match &args.subject {
+        Some(p) => exercises::subject::Subject::load(p, &names)?,
+        None => default_subject()?,
+    };
+    let source = match &args.atlas {
+        Some(a) => KneeSource::Atlas(a),
+        None => KneeSource::Parametric,
+    };
+    let (entry, _) = subject_knee(&subject, &source, None)?;
+    let models = subject_models(&subject, entry, None)?;
+    let squat = subject_templates(&subject, &["double_leg_squat".to_string()])?;
+    let study = planner::pf_contact::pf_contact_study(&models, &squat[0])?;
+    if args.json {
+        say!("{}", serde_json::to_string_pretty(&study)?);
+    } else {
+        say!(
+            "{} on {}: {} at its default dose; {}",
+            study.subject,
+            study.knee,
+            study.template,
+            study.source
+        );
+        say!(
+            "{:>6} {:>6} {:>10} {:>10} {:>9} {:>9} {:>8} {:>10} {:>10} {:>6}",
+            "ref °",
+            "flex °",
+            "area mm²",
+            "Besier mm²",
+            "ratio",
+            "F [BW]",
+            "p̄ MPa",
+            "pmax MPa",
+            "unloaded",
+            "agrees"
+        );
+        for r in &study.rows {
+            say!(
+                "{:>6.0} {:>6.1} {:>10.0} {:>10.0} {:>9.2} {:>9.2} {:>8.2} {:>10.1} {:>10.0} {:>6}",
+                r.reference_deg,
+                r.flexion_deg,
+                r.area_mm2,
+                r.weight_bearing_mm2,
+                r.ratio,
+                r.force_bw,
+                r.mean_pressure_mpa,
+                r.peak_pressure_mpa,
+                r.unloaded_mm2,
+                if r.agrees { "yes" } else { "no" }
+            );
+        }
+        say!(
+            "area rises with flexion (as measured): {}",
+            if study.rises_with_flexion {
+                "yes"
+            } else {
+                "no"
+            }
+        );
+    }
+    let ok = study.rises_with_flexion
+        && study.rows.len() == planner::pf_contact::BESIER_2005_MEN_UNLOADED_MM2.len()
+        && study.rows.iter().all(|r| r.agrees);
+    Ok(if args.strict && !ok {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn invivo(args: &InvivoArgs) -> Result<ExitCode> {

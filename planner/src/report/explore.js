@@ -114,6 +114,12 @@ function kneeplanExplore(data) {
       time.push(ev.repetition_s);
       if (c.daily_activity && !st.activities_in_budget) floor += ev.repetition_s * c.min;
     });
+    // strengthening.rs: exercises (not daily activities) at the group's least effort.
+    const gs = st.strengthening;
+    const trains = cands.map((c) => {
+      const e = gs ? (data.evaluations[c.hash].efforts || {})[gs.group] : undefined;
+      return gs && !c.daily_activity && e !== undefined && e >= gs.min_effort ? 1 : 0;
+    });
     return {
       cands: cands,
       stimulus: stimulus,
@@ -125,6 +131,8 @@ function kneeplanExplore(data) {
       max: cands.map((c) => c.max),
       set: cands.map((c) => (c.daily_activity ? 1 : Math.min(Math.max(c.per_set, 1), Math.max(c.max, 1)))),
       K: g.basis ? g.basis.reference_cycles : 0,
+      trains: trains,
+      strengthMin: gs && trains.some((t) => t > 0) ? gs.min_repetitions : 0,
     };
   }
 
@@ -145,8 +153,13 @@ function kneeplanExplore(data) {
 
   const REL = 1e-9;
   function within(p, n, b) {
+    return meets(p, n, b, p.strengthMin);
+  }
+
+  function meets(p, n, b, r) {
     for (let k = 0; k < p.damage.length; k++) if (dot(p.damage[k], n) > b[k] * (1 + REL)) return false;
     if (dot(p.time, n) > p.budget * (1 + REL)) return false;
+    if (dot(p.trains, n) < r * (1 - REL)) return false;
     return n.every((x, i) => x >= p.min[i] - REL && x <= p.max[i] + REL);
   }
 
@@ -279,6 +292,12 @@ function kneeplanExplore(data) {
     p.time.forEach((t, i) => (tr[i] = t / 60));
     A.push(tr);
     b.push(p.budget / 60);
+    if (p.strengthMin > 0) {
+      const sr = new Array(nv).fill(0);
+      p.trains.forEach((t, i) => (sr[i] = -t));
+      A.push(sr);
+      b.push(-p.strengthMin);
+    }
     for (let i = 0; i < n; i++) {
       A.push(row([[i, 1]]));
       b.push(p.max[i]);
@@ -294,7 +313,12 @@ function kneeplanExplore(data) {
       return v < p.set[i] && p.min[i] <= 0 ? 0 : v;
     });
     const b = bounds(p);
-    if (!within(p, n, b)) throw new Error("rounding down gives no feasible routine");
+    meetStrength(p, n, x, b);
+    if (!within(p, n, b)) {
+      throw new Error(dot(p.trains, n) < p.strengthMin * (1 - REL)
+        ? "no whole repetitions meet the strengthening minimum of " + p.strengthMin + " within the other constraints"
+        : "rounding down gives no feasible routine");
+    }
     const cap = p.max.reduce((a, v) => a + v, 0) + 1;
     let steps = 0;
     for (;;) {
@@ -317,13 +341,42 @@ function kneeplanExplore(data) {
         const f0 = objective(p, n);
         const before = n[i];
         n[i] = n[i] - 1 < p.set[i] && p.min[i] <= 0 ? 0 : n[i] - 1;
-        if (objective(p, n) < f0 - 1e-12) {
+        if (objective(p, n) < f0 - 1e-12 || !within(p, n, b)) {
           n[i] = before;
           break;
         }
       }
     }
     return n;
+  }
+
+  // routine.rs meet_strength: the trainers by relaxed value, raised while the rest holds.
+  function meetStrength(p, n, x, b) {
+    const order = n.map((_, i) => i).filter((i) => p.trains[i] > 0);
+    order.sort((a, c) => x[c] - x[a] || a - c);
+    const short = () => dot(p.trains, n) < p.strengthMin * (1 - REL);
+    for (const i of order) {
+      while (short()) {
+        const step = n[i] === 0 ? Math.max(p.set[i], 1) : 1;
+        if (n[i] + step > p.max[i]) break;
+        n[i] += step;
+        if (!meets(p, n, b, 0)) {
+          n[i] -= step;
+          break;
+        }
+      }
+    }
+  }
+
+  // routine.rs compose: a strengthening minimum that leaves no routine is dropped.
+  function solve(p) {
+    const x = relaxed(p);
+    // The interior point method does not certify infeasibility: a relaxed optimum short of
+    // the minimum is taken as Clarabel's infeasible status.
+    if (p.strengthMin > 0 && dot(p.trains, x) < p.strengthMin * (1 - 1e-6)) {
+      throw new Error("the strengthening minimum is infeasible");
+    }
+    return round(p, x);
   }
 
   function recompute(state) {
@@ -333,7 +386,14 @@ function kneeplanExplore(data) {
     let routine = [];
     let note = "";
     try {
-      const n = round(p, relaxed(p));
+      let n;
+      try {
+        n = solve(p);
+      } catch (e) {
+        if (!(p.strengthMin > 0)) throw e;
+        p.strengthMin = 0;
+        n = solve(p);
+      }
       routine = p.cands
         .map((c, i) => ({ exercise: c.exercise, repetitions: n[i], daily_activity: c.daily_activity, minutes: (n[i] * p.time[i]) / 60, per_set: c.per_set }))
         .filter((r) => r.repetitions > 0 || r.daily_activity);

@@ -106,7 +106,8 @@ fn page_data(plan: &PlanOutput, d: &Decision, cases: &[Case]) -> Value {
         .map(|e| {
             (
                 e.hash.as_str(),
-                json!({"regions": e.regions, "repetition_s": e.repetition_s}),
+                json!({"regions": e.regions, "repetition_s": e.repetition_s,
+                       "efforts": e.muscles.efforts}),
             )
         })
         .collect();
@@ -127,6 +128,9 @@ fn page_data(plan: &PlanOutput, d: &Decision, cases: &[Case]) -> Value {
                         "daily_allowance": f.daily_allowance, "metrics": f.metrics},
             "activities_in_budget": d.routine.exercises.activities_in_budget,
             "time_weight_per_min": crate::routine::TIME_WEIGHT_PER_MIN,
+            "strengthening": d.routine.strengthening.as_ref().map(|g| json!({
+                "group": g.group, "min_effort": g.min_effort, "min_repetitions": g.min_repetitions,
+            })),
         },
         "candidates": d.candidates,
         "evaluations": evaluations,

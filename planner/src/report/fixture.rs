@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 
 use crate::plan::{
     AtlasSummary, Curves, Diagnostics, Evaluation, Limiting, PlanOutput, PlateauMap, RankEntry,
-    ResolvedLimit, Routine, RoutineItem, SafeDose, SafeStatus, SubjectSummary, Tissue, METRICS,
+    ResolvedLimit, Routine, RoutineItem, SafeDose, SafeStatus, StrengtheningOutcome,
+    SubjectSummary, Tissue, METRICS,
 };
 
 pub const EXERCISES: [&str; 13] = [
@@ -201,6 +202,8 @@ fn evaluation(k: usize, scale: f64, tissue: Tissue, seed: u64) -> Evaluation {
             }
             .into(),
             has_emg: k.is_multiple_of(2),
+            // Quadriceps efforts from 0.1 to 0.9: some exercises train the group, some not.
+            efforts: [("quadriceps".to_string(), 0.1 + 0.8 * noise(seed + 7))].into(),
             ..Default::default()
         },
         static_optimization: k.is_multiple_of(2).then_some(crate::plan::JointLoads {
@@ -309,6 +312,26 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
         }
     }
     let decision = decision(&safe_doses, &evaluations, &limits);
+    let strengthening = StrengtheningOutcome {
+        group: "quadriceps".into(),
+        min_effort: 0.4,
+        min_repetitions: 20,
+        efforts: items
+            .iter()
+            .filter(|i| !i.daily_activity)
+            .enumerate()
+            .map(|(k, i)| (i.exercise.clone(), 0.3 + 0.2 * k as f64))
+            .collect(),
+        training: items
+            .iter()
+            .filter(|i| !i.daily_activity)
+            .skip(1)
+            .map(|i| i.exercise.clone())
+            .collect(),
+        repetitions: 30,
+        met: true,
+        note: String::new(),
+    };
     PlanOutput {
         schema_version: crate::plan::SCHEMA_VERSION,
         kneeplan_version: "0.1.0".into(),
@@ -364,6 +387,7 @@ pub fn plan_for(n: usize, subject: u64) -> PlanOutput {
                 })
                 .collect(),
             over_allowance: [(REGIONS[0].to_string(), 1.25)].into(),
+            strengthening: Some(strengthening),
             status: "solved; rounded within 2 %".into(),
         },
         settings: serde_json::json!({

@@ -1005,12 +1005,25 @@ fn summary_section(doc: &mut Doc, plan: &PlanOutput) {
                     }
                 }
             } else {
-                plan.ranking
+                let ranked = plan
+                    .ranking
                     .iter()
                     .find(|e| e.exercise == i.exercise)
                     .map_or("in the routine".to_string(), |e| {
                         format!("ranked {} of {}: {}", e.rank, plan.ranking.len(), e.reason)
-                    })
+                    });
+                match r
+                    .strengthening
+                    .as_ref()
+                    .filter(|g| g.training.contains(&i.exercise))
+                {
+                    Some(g) => format!(
+                        "{} strengthening at {:.0} % effort; {ranked}",
+                        g.group.replace('_', " "),
+                        100.0 * g.efforts.get(&i.exercise).copied().unwrap_or(0.0)
+                    ),
+                    None => ranked,
+                }
             };
             t.row(vec![
                 Cell::text(i.exercise.replace('_', " ")),
@@ -1029,6 +1042,9 @@ fn summary_section(doc: &mut Doc, plan: &PlanOutput) {
                 fmt_num(d.time_budget_min)
             ))
         ));
+        if let Some(g) = &r.strengthening {
+            strengthening_note(doc, g);
+        }
         stimulus_reached(doc, plan);
         let figures: Vec<String> = ordered
             .iter()
@@ -1067,6 +1083,22 @@ fn summary_section(doc: &mut Doc, plan: &PlanOutput) {
         ));
     }
     doc.close("section");
+}
+
+/// The resistance-training goal and how the routine meets it ([`crate::strengthening`]).
+fn strengthening_note(doc: &mut Doc, g: &crate::plan::StrengtheningOutcome) {
+    let group = g.group.replace('_', " ");
+    let goal = format!(
+        "Strengthening ({group}; American College of Sports Medicine, Garber et al. 2011): at least {} repetitions a day of exercises at {:.0} % effort or more, the force-weighted activation of the {group}; done on 2–3 days a week.",
+        g.min_repetitions,
+        100.0 * g.min_effort
+    );
+    let outcome = if g.met {
+        format!(" This routine gives {} such repetitions.", g.repetitions)
+    } else {
+        format!(" Not met: {}.", g.note)
+    };
+    doc.note(&format!("{goal}{outcome}"));
 }
 
 /// Per target region, the daily stress stimulus the routine reaches against the homeostatic
@@ -1142,6 +1174,10 @@ mod tests {
         assert_eq!(table("ranking"), Some(13));
         assert_eq!(table("safe"), Some(13));
         assert_eq!(table("routine"), Some(plan.routine.items.len()));
+        // The first page states the strengthening goal and says which items serve it.
+        assert!(html.contains("at least 20 repetitions a day of exercises at 40 % effort or more"));
+        assert!(html.contains("This routine gives 30 such repetitions."));
+        assert!(html.contains("quadriceps strengthening at"));
         let over = plan.routine.over_allowance.keys().next().unwrap();
         assert!(html.contains(&format!(
             "1.25 times the daily damage allowance of {over}: the routine adds at most one allowance there"

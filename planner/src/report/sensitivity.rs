@@ -4,7 +4,8 @@
 //!
 //! Swept: the stimulus exponent m and the homeostatic strides N_ref (`routine.toml`
 //! `[stimulus]`), the daily damage allowance D and the strength fraction φ (`[fatigue]`), the
-//! risk weight w (plan settings) and the time budget (the subject's). The degeneration
+//! risk weight w (plan settings), the time budget (the subject's), and the strengthening
+//! goal's least effort E_min and repetitions R (`[strengthening]`). The degeneration
 //! factors and the limits change the safe doses themselves, so they are swept by
 //! `kneeplan tune` (a new search per value), not here.
 
@@ -35,7 +36,7 @@ type Edit = fn(&mut Decision, f64);
 /// The choices and their values: (name, the plan's value, values, how to set it).
 fn choices(d: &Decision) -> Vec<(&'static str, f64, Vec<f64>, Edit)> {
     let basis = d.basis.as_ref();
-    vec![
+    let mut out: Vec<(&'static str, f64, Vec<f64>, Edit)> = vec![
         (
             "stimulus exponent m",
             basis.map_or(d.routine.stimulus.exponent, |b| b.exponent),
@@ -82,7 +83,31 @@ fn choices(d: &Decision) -> Vec<(&'static str, f64, Vec<f64>, Edit)> {
             vec![15.0, 30.0, 60.0],
             |d, v| d.time_budget_min = v,
         ),
-    ]
+    ];
+    if let Some(g) = &d.routine.strengthening {
+        out.push((
+            "least effort E_min (strengthening)",
+            g.min_effort,
+            vec![0.2, 0.4, 0.6, 0.8],
+            |d, v| {
+                if let Some(g) = d.routine.strengthening.as_mut() {
+                    g.min_effort = v;
+                }
+            },
+        ));
+        out.push((
+            "strengthening repetitions R [/day]",
+            g.min_repetitions as f64,
+            vec![0.0, 10.0, 20.0, 40.0],
+            |d, v| {
+                if let Some(g) = d.routine.strengthening.as_mut() {
+                    // Whole repetitions: the listed values are.
+                    g.min_repetitions = v.round().max(0.0) as u32;
+                }
+            },
+        ));
+    }
+    out
 }
 
 /// Every choice at every value (the plan's own value included when the list lacks it).

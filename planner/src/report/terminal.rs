@@ -99,6 +99,21 @@ pub fn terminal_summary(plan: &PlanOutput) -> String {
             table(&["exercise", "dose", "reps", "min", "kind"], rows)
         );
     }
+    if let Some(g) = &r.strengthening {
+        let _ = writeln!(
+            out,
+            "strengthening ({}, effort >= {:.0} %): {} of {} repetitions a day{}",
+            g.group,
+            100.0 * g.min_effort,
+            g.repetitions,
+            g.min_repetitions,
+            if g.met {
+                String::new()
+            } else {
+                format!(", not met: {}", g.note)
+            }
+        );
+    }
     if let Some((region, d)) = r
         .damage
         .iter()
@@ -172,6 +187,7 @@ mod tests {
             .collect();
         assert!(positions.windows(2).all(|w| w[0] < w[1]));
         assert!(text.contains("daily routine: "));
+        assert!(text.contains("strengthening (quadriceps, effort >= 40 %): 30 of 20"));
         let limiting = &plan.safe_doses[0].limiting.as_ref().unwrap().region;
         assert!(text
             .split("limiting regions")
