@@ -1136,16 +1136,14 @@ mod tests {
         assert!(p.round(&[0.0, 15.0]).is_err());
     }
 
-    #[test]
-    fn a_strengthening_minimum_without_room_is_dropped_and_said() {
-        let med = "tibial_medial_central";
-        let lat = "tibial_lateral_central";
+    /// Walking, a squat of peaks `squat` (lateral, medial) and a knee extension in the two
+    /// central tibial regions, and the embedded limits of those regions.
+    fn walk_squat_extension(squat: [[f64; 5]; 2]) -> (Vec<ResolvedLimit>, [Evaluation; 3]) {
+        let (med, lat) = ("tibial_medial_central", "tibial_lateral_central");
         let limits = LimitsTable::embedded()
             .unwrap()
             .resolve(&regions(&[med, lat]), &PatientLimits::default())
             .unwrap();
-        let settings = RoutineSettings::embedded().unwrap();
-        let g = settings.strengthening.clone().unwrap();
         let mut walk = evaluation(
             "level_walking",
             1.3,
@@ -1155,17 +1153,12 @@ mod tests {
             ],
         );
         walk.repetition_s = 1.1;
-        walk.muscles.efforts = [(g.group.clone(), 0.9)].into();
-        let mut squat = evaluation(
+        let mut sq = evaluation(
             "double_leg_squat",
             90.0,
-            &[
-                (lat, [0.5, 0.1, 0.02, 0.3, 2.0]),
-                (med, [1.0, 0.1, 0.02, 0.5, 3.0]),
-            ],
+            &[(lat, squat[0]), (med, squat[1])],
         );
-        squat.repetition_s = 3.0;
-        squat.muscles.efforts = [(g.group.clone(), g.min_effort + 0.1)].into();
+        sq.repetition_s = 3.0;
         let mut ext = evaluation(
             "seated_knee_extension",
             5.0,
@@ -1175,17 +1168,41 @@ mod tests {
             ],
         );
         ext.repetition_s = 3.0;
-        ext.muscles.efforts = [(g.group.clone(), g.min_effort - 0.1)].into();
+        (limits, [walk, sq, ext])
+    }
+
+    /// The squat and the extension as exercises, walking as the daily activity, and the goal
+    /// of loading the lateral region (protecting the medial one) in walking strides.
+    fn squat_extension_walking(
+        settings: &RoutineSettings,
+        squat: &Evaluation,
+        ext: &Evaluation,
+        walk: &Evaluation,
+    ) -> (Vec<Candidate>, Goals) {
+        let (med, lat) = ("tibial_medial_central", "tibial_lateral_central");
         let cands = vec![
-            settings.exercise(&squat),
-            settings.exercise(&ext),
-            settings.activity(&walk).unwrap(),
+            settings.exercise(squat),
+            settings.exercise(ext),
+            settings.activity(walk).unwrap(),
         ];
         let goals = Goals {
             stimulate: vec![lat.into()],
             degenerated: vec![med.into()],
-            basis: Some(settings.stimulus.basis(&walk, &[lat.to_string()])),
+            basis: Some(settings.stimulus.basis(walk, &[lat.to_string()])),
         };
+        (cands, goals)
+    }
+
+    #[test]
+    fn a_strengthening_minimum_without_room_is_dropped_and_said() {
+        let (limits, [mut walk, mut squat, mut ext]) =
+            walk_squat_extension([[0.5, 0.1, 0.02, 0.3, 2.0], [1.0, 0.1, 0.02, 0.5, 3.0]]);
+        let settings = RoutineSettings::embedded().unwrap();
+        let g = settings.strengthening.clone().unwrap();
+        walk.muscles.efforts = [(g.group.clone(), 0.9)].into();
+        squat.muscles.efforts = [(g.group.clone(), g.min_effort + 0.1)].into();
+        ext.muscles.efforts = [(g.group.clone(), g.min_effort - 0.1)].into();
+        let (cands, goals) = squat_extension_walking(&settings, &squat, &ext, &walk);
         // Walking saturates the target; the squat, which trains the group, is prescribed for
         // the goal alone, at its minimum; walking does not count (a daily activity).
         let r = compose(&cands, &limits, &goals, 30.0, &settings).unwrap();
@@ -1243,51 +1260,11 @@ mod tests {
 
     #[test]
     fn routine_from_evaluations_is_whole_feasible_and_meets_minimums() {
-        let med = "tibial_medial_central";
-        let lat = "tibial_lateral_central";
-        let limits = LimitsTable::embedded()
-            .unwrap()
-            .resolve(&regions(&[med, lat]), &PatientLimits::default())
-            .unwrap();
+        let (limits, [walk, squat, ext]) =
+            walk_squat_extension([[1.5, 0.2, 0.04, 0.8, 4.0], [3.0, 0.25, 0.05, 2.0, 12.0]]);
         let settings = RoutineSettings::embedded().unwrap();
-        let mut walk = evaluation(
-            "level_walking",
-            1.3,
-            &[
-                (lat, [1.0, 0.1, 0.02, 0.6, 3.0]),
-                (med, [2.0, 0.15, 0.03, 1.0, 6.0]),
-            ],
-        );
-        walk.repetition_s = 1.1;
-        let mut squat = evaluation(
-            "double_leg_squat",
-            90.0,
-            &[
-                (lat, [1.5, 0.2, 0.04, 0.8, 4.0]),
-                (med, [3.0, 0.25, 0.05, 2.0, 12.0]),
-            ],
-        );
-        squat.repetition_s = 3.0;
-        let mut ext = evaluation(
-            "seated_knee_extension",
-            5.0,
-            &[
-                (lat, [0.6, 0.1, 0.02, 0.4, 1.5]),
-                (med, [1.0, 0.08, 0.01, 0.5, 3.0]),
-            ],
-        );
-        ext.repetition_s = 3.0;
-        let cands = vec![
-            settings.exercise(&squat),
-            settings.exercise(&ext),
-            settings.activity(&walk).unwrap(),
-        ];
         // The stimulus measured in walking strides (lateral fluid pressure 0.6 MPa).
-        let goals = Goals {
-            stimulate: vec![lat.into()],
-            degenerated: vec![med.into()],
-            basis: Some(settings.stimulus.basis(&walk, &[lat.to_string()])),
-        };
+        let (cands, goals) = squat_extension_walking(&settings, &squat, &ext, &walk);
         let r = compose(&cands, &limits, &goals, 5.0, &settings).unwrap();
         let p = problem(&cands, &limits, &goals, 5.0, &settings).unwrap();
         let n: Vec<f64> = cands
