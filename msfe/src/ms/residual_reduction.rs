@@ -297,9 +297,6 @@ pub fn reduce(
         let tau = id.solve(fk, q, u, a, &ext);
         root.iter().map(|c| tau[c.index()] / weight).collect()
     };
-    let residual = |t: f64, q: &[f64], u: &[f64], a: &[f64]| -> Vec<f64> {
-        residual_at(t, &id.frame_kinematics(q), q, u, a)
-    };
     let kappa = settings.anchor_weight;
     // The offsets of the anchors that hold at t, in order.
     let holding = |t: f64| -> Vec<usize> {
@@ -395,7 +392,8 @@ pub fn reduce(
                                 v.extend(anchored(t, &fk.poses));
                                 v
                             } else {
-                                residual(t, &s[0], &s[1], &s[2])
+                                // q is the frame's: its kinematics hold.
+                                residual_at(t, &fk, &s[0], &s[1], &s[2])
                             }
                         };
                         s[which][k] += h;
