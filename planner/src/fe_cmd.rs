@@ -21,7 +21,8 @@ pub enum FeVerb {
     #[command(after_help = "Example:
   kneeplan fe verify --quick
   kneeplan fe verify --json > verification.json
-  kneeplan fe verify --only confined")]
+  kneeplan fe verify --only confined
+  kneeplan fe verify --only block --febio ~/febio4/bin/febio4")]
     Verify {
         /// Leave out the large FEBio block (18k equations, about a minute).
         #[arg(long)]
@@ -29,9 +30,14 @@ pub enum FeVerb {
         /// Only the problems whose name contains this.
         #[arg(long)]
         only: Option<String>,
-        /// Print `{"problems": [{"name", "error", "bound", "passed"}]}`.
+        /// Print `{"problems": [{"name", "error", "bound", "passed"}], "febio": {...}}`.
         #[arg(long)]
         json: bool,
+        /// A FEBio 4 executable: with the FEBio block among the problems, FEBio solves the same
+        /// deck (`febio-peer/uc_20x20x10.feb` of the reference data) in this run, and the wall
+        /// times are compared; without it no ratio is printed, only FEBio's stored time.
+        #[arg(long, value_name = "FEBIO")]
+        febio: Option<PathBuf>,
     },
     /// Mesh and time-step convergence of confined compression against Mow et al. 1980; with
     /// `--knee`, the planner's knee cartilage sub-model at several meshes: the regional peaks
@@ -64,14 +70,79 @@ fn bar(len: u64, json: bool) -> indicatif::ProgressBar {
 
 pub fn run_cmd(verb: FeVerb) -> Result<ExitCode> {
     match verb {
-        FeVerb::Verify { quick, only, json } => verify(quick, only.as_deref(), json),
+        FeVerb::Verify {
+            quick,
+            only,
+            json,
+            febio,
+        } => verify(quick, only.as_deref(), json, febio.as_deref()),
         FeVerb::Convergence(args) if args.knee => knee_convergence(&args),
         FeVerb::Convergence(args) => convergence(args.json),
         FeVerb::Run(args) => crate::fe_run_cmd::run(args),
     }
 }
 
-fn verify(quick: bool, only: Option<&str>, json: bool) -> Result<ExitCode> {
+/// The febio-peer block's FEBio deck in the reference data.
+const FEBIO_BLOCK_DECK: &str = "febio-peer/uc_20x20x10.feb";
+
+/// FEBio's wall time on the block beside kneeplan's: measured in this run, or the stored one.
+#[derive(serde::Serialize)]
+struct FebioTiming {
+    /// The executable timed here, or None for the stored time.
+    executable: Option<PathBuf>,
+    /// FEBio's wall time [s].
+    febio_wall_s: f64,
+    /// Where `febio_wall_s` comes from.
+    measured: &'static str,
+    kneeplan_wall_s: f64,
+    /// febio_wall_s / kneeplan_wall_s, only when both ran in this run.
+    ratio: Option<f64>,
+}
+
+/// Wall time [s] of `exe` solving `deck` in a scratch folder; FEBio's status and the tail of
+/// its output name a failed run.
+fn time_febio(exe: &std::path::Path, deck: &std::path::Path) -> Result<f64> {
+    if !deck.is_file() {
+        bail!(
+            "{}: the FEBio block's deck is not there (set ${} to the reference data folder)",
+            deck.display(),
+            exercises::subject::REFDATA_VARIABLE
+        );
+    }
+    let dir = tempfile::tempdir()?;
+    let name = deck
+        .file_name()
+        .ok_or_else(|| anyhow!("{}: no file name", deck.display()))?;
+    std::fs::copy(deck, dir.path().join(name))?;
+    let started = std::time::Instant::now();
+    let out = std::process::Command::new(exe)
+        .arg("-i")
+        .arg(name)
+        .arg("-silent")
+        .current_dir(dir.path())
+        .output()
+        .map_err(|e| anyhow!("{}: cannot run FEBio: {e}", exe.display()))?;
+    let wall = started.elapsed().as_secs_f64();
+    if !out.status.success() {
+        let text = String::from_utf8_lossy(&out.stdout);
+        let tail: Vec<&str> = text.lines().rev().take(5).collect();
+        bail!(
+            "{} -i {}: {} ({})",
+            exe.display(),
+            name.to_string_lossy(),
+            out.status,
+            tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+        );
+    }
+    Ok(wall)
+}
+
+fn verify(
+    quick: bool,
+    only: Option<&str>,
+    json: bool,
+    febio: Option<&std::path::Path>,
+) -> Result<ExitCode> {
     let names: Vec<&str> = problem_names(quick)
         .into_iter()
         .filter(|n| only.is_none_or(|o| n.contains(o)))
@@ -102,12 +173,46 @@ fn verify(quick: bool, only: Option<&str>, json: bool) -> Result<ExitCode> {
     }
     pb.finish_and_clear();
     let failed = results.iter().filter(|r| !r.passed).count();
+    let block_wall = rows
+        .iter()
+        .find(|(r, ..)| r.name == "unconfined-block-febio")
+        .map(|(_, wall, ..)| *wall);
+    let timing = match (block_wall, febio) {
+        (Some(k), Some(exe)) => {
+            let deck = exercises::subject::refdata_root().join(FEBIO_BLOCK_DECK);
+            let f = time_febio(exe, &deck)?;
+            Some(FebioTiming {
+                executable: Some(exe.to_path_buf()),
+                febio_wall_s: f,
+                measured: "in this run, on this machine",
+                kneeplan_wall_s: k,
+                ratio: Some(f / k),
+            })
+        }
+        (Some(k), None) => Some(FebioTiming {
+            executable: None,
+            febio_wall_s: FEBIO_UC_BLOCK_WALL_S,
+            measured:
+                "stored: FEBio 4.11 on another machine (febio-peer/RESULTS.md), not comparable",
+            kneeplan_wall_s: k,
+            ratio: None,
+        }),
+        (None, _) => None,
+    };
     if json {
         #[derive(serde::Serialize)]
         struct Out<'a> {
             problems: &'a [Verification],
+            #[serde(skip_serializing_if = "Option::is_none")]
+            febio: Option<&'a FebioTiming>,
         }
-        say!("{}", serde_json::to_string(&Out { problems: &results })?);
+        say!(
+            "{}",
+            serde_json::to_string(&Out {
+                problems: &results,
+                febio: timing.as_ref(),
+            })?
+        );
     } else {
         say!(
             "{:<48} {:>10} {:>9} {:>6} {:>8} {:>7} {:>6}",
@@ -135,11 +240,20 @@ fn verify(quick: bool, only: Option<&str>, json: bool) -> Result<ExitCode> {
         for (r, wall, s, detail) in &rows {
             say!("{}: {}", r.name, detail);
             if r.name == "unconfined-block-febio" {
+                let peer = match &timing {
+                    Some(FebioTiming {
+                        ratio: Some(ratio),
+                        febio_wall_s,
+                        ..
+                    }) => format!("FEBio {febio_wall_s:.1} s in this run, {ratio:.1} times as long"),
+                    _ => format!(
+                        "FEBio 4.11 took {FEBIO_UC_BLOCK_WALL_S} s on another machine: no ratio without --febio"
+                    ),
+                };
                 say!(
-                    "  wall {wall:.1} s (FEBio 4.11: {FEBIO_UC_BLOCK_WALL_S} s, {:.1} times as long); \
+                    "  wall {wall:.1} s ({peer}); \
                      {} factorisations in {:.1} s, solves {:.1} s, assembly {:.1} s, {} Newton \
                      iterations, {} Krylov, {} steps retried with LU",
-                    FEBIO_UC_BLOCK_WALL_S / wall,
                     s.factorisations,
                     s.factorisation_s,
                     s.solve_s,
@@ -408,6 +522,73 @@ fn print_knee_study(study: &KneeStudy) {
                     .map(|v| format!("{q} {:.1} %", 100.0 * v)))
                 .collect::<Vec<_>>()
                 .join(", ")
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// An executable shell script `body` in `dir`.
+    fn script(dir: &std::path::Path, name: &str, body: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        p
+    }
+
+    #[test]
+    fn febio_is_timed_on_a_copy_of_the_deck() {
+        let dir = tempfile::tempdir().unwrap();
+        let deck = dir.path().join("block.feb");
+        std::fs::write(&deck, "<febio_spec/>").unwrap();
+        // Succeeds only when given the deck's name in its working folder, as FEBio reads it.
+        let exe = script(
+            dir.path(),
+            "febio",
+            "[ \"$1\" = -i ] && [ -f \"$2\" ] && sleep 0.2",
+        );
+        let wall = time_febio(&exe, &deck).unwrap();
+        // At least the script's sleep; under a few seconds however loaded the machine.
+        assert!((0.2..5.0).contains(&wall), "{wall} s");
+    }
+
+    #[test]
+    fn a_failed_febio_run_is_an_error_with_its_status_and_output() {
+        let dir = tempfile::tempdir().unwrap();
+        let deck = dir.path().join("block.feb");
+        std::fs::write(&deck, "<febio_spec/>").unwrap();
+        let exe = script(
+            dir.path(),
+            "febio",
+            "echo 'E R R O R   T E R M I N A T I O N'; exit 3",
+        );
+        let e = time_febio(&exe, &deck).unwrap_err().to_string();
+        assert!(
+            e.contains("exit status: 3") && e.contains("T E R M I N A T I O N"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_missing_deck_or_executable_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let deck = dir.path().join("nowhere.feb");
+        let exe = script(dir.path(), "febio", "exit 0");
+        let e = time_febio(&exe, &deck).unwrap_err().to_string();
+        assert!(
+            e.contains("nowhere.feb") && e.contains("KNEEPLAN_REFDATA"),
+            "{e}"
+        );
+        std::fs::write(&deck, "<febio_spec/>").unwrap();
+        let e = time_febio(&dir.path().join("no-febio"), &deck)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no-febio") && e.contains("cannot run FEBio"),
+            "{e}"
         );
     }
 }
