@@ -531,25 +531,22 @@ mod tests {
     use super::*;
     use std::os::unix::fs::PermissionsExt;
 
-    /// An executable shell script `body` in `dir`.
-    fn script(dir: &std::path::Path, name: &str, body: &str) -> PathBuf {
-        let p = dir.join(name);
-        std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
-        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
-        p
+    /// A scratch folder holding a deck `block.feb` and an executable shell script `febio`
+    /// running `body`; the folder and the two paths.
+    fn fixture(body: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let deck = dir.path().join("block.feb");
+        std::fs::write(&deck, "<febio_spec/>").unwrap();
+        let exe = dir.path().join("febio");
+        std::fs::write(&exe, format!("#!/bin/sh\n{body}\n")).unwrap();
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+        (dir, deck, exe)
     }
 
     #[test]
     fn febio_is_timed_on_a_copy_of_the_deck() {
-        let dir = tempfile::tempdir().unwrap();
-        let deck = dir.path().join("block.feb");
-        std::fs::write(&deck, "<febio_spec/>").unwrap();
         // Succeeds only when given the deck's name in its working folder, as FEBio reads it.
-        let exe = script(
-            dir.path(),
-            "febio",
-            "[ \"$1\" = -i ] && [ -f \"$2\" ] && sleep 0.2",
-        );
+        let (_dir, deck, exe) = fixture("[ \"$1\" = -i ] && [ -f \"$2\" ] && sleep 0.2");
         let wall = time_febio(&exe, &deck).unwrap();
         // At least the script's sleep; under a few seconds however loaded the machine.
         assert!((0.2..5.0).contains(&wall), "{wall} s");
@@ -557,14 +554,7 @@ mod tests {
 
     #[test]
     fn a_failed_febio_run_is_an_error_with_its_status_and_output() {
-        let dir = tempfile::tempdir().unwrap();
-        let deck = dir.path().join("block.feb");
-        std::fs::write(&deck, "<febio_spec/>").unwrap();
-        let exe = script(
-            dir.path(),
-            "febio",
-            "echo 'E R R O R   T E R M I N A T I O N'; exit 3",
-        );
+        let (_dir, deck, exe) = fixture("echo 'E R R O R   T E R M I N A T I O N'; exit 3");
         let e = time_febio(&exe, &deck).unwrap_err().to_string();
         assert!(
             e.contains("exit status: 3") && e.contains("T E R M I N A T I O N"),
@@ -574,15 +564,14 @@ mod tests {
 
     #[test]
     fn a_missing_deck_or_executable_is_named() {
-        let dir = tempfile::tempdir().unwrap();
-        let deck = dir.path().join("nowhere.feb");
-        let exe = script(dir.path(), "febio", "exit 0");
-        let e = time_febio(&exe, &deck).unwrap_err().to_string();
+        let (dir, deck, exe) = fixture("exit 0");
+        let e = time_febio(&exe, &dir.path().join("nowhere.feb"))
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("nowhere.feb") && e.contains("KNEEPLAN_REFDATA"),
             "{e}"
         );
-        std::fs::write(&deck, "<febio_spec/>").unwrap();
         let e = time_febio(&dir.path().join("no-febio"), &deck)
             .unwrap_err()
             .to_string();
