@@ -178,9 +178,9 @@ pub fn pf_contact_study(models: &SubjectModels, template: &Template) -> Result<P
         dose,
         rises_with_flexion: rows.windows(2).all(|w| w[1].area_mm2 > w[0].area_mm2),
         rows,
-        source:
-            "Besier TF et al. J Orthop Res 23:345-350, 2005 (men; weight-bearing = unloaded × 1.24)"
-                .into(),
+        source: format!(
+            "Besier TF et al. J Orthop Res 23:345-350, 2005 (men; weight-bearing = unloaded × {BESIER_2005_WEIGHT_BEARING_FACTOR})"
+        ),
     })
 }
 

@@ -591,14 +591,9 @@ impl Problem {
             // (variable, repetitions added, gain per repetition): a first set whole.
             let mut best: Option<(usize, f64, f64)> = None;
             for i in 0..n.len() {
-                let step = if n[i] == 0.0 {
-                    self.set[i].max(1.0)
-                } else {
-                    1.0
-                };
-                if n[i] + step > self.max[i] {
+                let Some(step) = self.step_up(&n, i) else {
                     continue;
-                }
+                };
                 n[i] += step;
                 let gain = (self.objective(&n) - f0) / step;
                 if gain > 1e-12 && self.within(&n, &bounds) && best.is_none_or(|b| gain > b.2) {
@@ -615,7 +610,8 @@ impl Problem {
             }
         }
         // Drop repetitions that add nothing (the solver may leave some where the objective is
-        // flat), down to each minimum: constraints only get slacker.
+        // flat), down to each minimum: every constraint gets slacker but the strengthening
+        // minimum, which is checked.
         // A last set goes whole or not at all.
         for i in 0..n.len() {
             while n[i] > self.min[i].ceil() {
@@ -636,6 +632,16 @@ impl Problem {
         Ok(n.iter().map(|x| x.max(0.0) as u32).collect())
     }
 
+    /// The repetitions that raise `n[i]` by one (a first set whole), or None past its maximum.
+    fn step_up(&self, n: &[f64], i: usize) -> Option<f64> {
+        let step = if n[i] == 0.0 {
+            self.set[i].max(1.0)
+        } else {
+            1.0
+        };
+        (n[i] + step <= self.max[i]).then_some(step)
+    }
+
     /// Raises the rounded-down `n` to the strengthening minimum: the variables that train the
     /// group in the order of their relaxed values (the largest first, then by index), each
     /// raised a repetition at a time (a first set whole) while every other constraint holds.
@@ -645,14 +651,9 @@ impl Problem {
         let short = |n: &[f64]| self.strength_of(n) < self.strength_min * (1.0 - FEASIBLE_REL);
         for i in order {
             while short(n) {
-                let step = if n[i] == 0.0 {
-                    self.set[i].max(1.0)
-                } else {
-                    1.0
-                };
-                if n[i] + step > self.max[i] {
+                let Some(step) = self.step_up(n, i) else {
                     break;
-                }
+                };
                 n[i] += step;
                 if !self.meets(n, bounds, 0.0) {
                     n[i] -= step;

@@ -150,9 +150,10 @@ pub fn group_efforts(
             .iter()
             .filter_map(|n| {
                 let name = format!("{n}{side_suffix}");
-                let col = activation.labels.iter().position(|l| *l == name)?;
-                let m = model.muscles.iter().find(|m| m.name == name)?;
-                let f = m.params.max_isometric_force();
+                let col = activation.column_index(&name)?;
+                let f = model.muscles[model.muscle_index(&name)?]
+                    .params
+                    .max_isometric_force();
                 (f > 0.0).then_some((col, f))
             })
             .collect();
